@@ -1,0 +1,83 @@
+"""The bond-length grid of material points (MODEL.md §5, Eqn 9).
+
+Material point ``j`` has bond length
+
+    x_j = j·Δξ + k·l_CE − c,        k = s_opt / (2 h l_CE,opt)  [m⁻¹]
+
+where ``c`` (the *anchor*, in units of h) fixes where the grid sits. Shifting the grid by
+``m`` whole cells (point j takes the value of old point j − m, ``c → c + m·Δξ``) is exact:
+it only relabels material points. Two uses:
+
+* a **moving window** of fixed width ``[x_lo, x_hi]`` that the collocation integrator
+  re-anchors by whole cells as the CE moves (few points, all of them where bridges live);
+* a **fixed grid** covering the whole CE excursion of a trial (IDAS, and the reference in
+  the convergence study): :meth:`BondGrid.covering`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Bridges live roughly on x ∈ [-0.5, 3] for the velocities of the experiments (MODEL.md §5).
+#: The defaults add a margin on each side; their adequacy is measured in
+#: scripts/grid_convergence.py (docs/grid_convergence.md).
+DEFAULT_DXI = 0.05
+DEFAULT_X_LO = -1.0
+DEFAULT_X_HI = 3.5
+
+
+@dataclass(frozen=True)
+class BondGrid:
+    """A uniform grid of ``n_points`` material points with spacing ``dxi`` (units of h).
+
+    ``x_lo`` is the bond length of point 0 when the grid is anchored (``c = k l_CE − x_lo``).
+    """
+
+    dxi: float = DEFAULT_DXI
+    x_lo: float = DEFAULT_X_LO
+    x_hi: float = DEFAULT_X_HI
+
+    def __post_init__(self):
+        if not (self.dxi > 0 and math.isfinite(self.dxi)):
+            raise ValueError(f"grid: dxi {self.dxi!r} must be a positive number")
+        if not self.x_hi - self.x_lo >= 10 * self.dxi:
+            raise ValueError(f"grid: extent [{self.x_lo}, {self.x_hi}] must span at least 10 cells")
+
+    @property
+    def n_points(self) -> int:
+        return int(round((self.x_hi - self.x_lo) / self.dxi)) + 1
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """j·Δξ for j = 0 … n_points−1."""
+        return self.dxi * np.arange(self.n_points)
+
+    def anchor(self, l_ce: float, x_per_m: float) -> float:
+        """The anchor c that puts point 0 at ``x_lo`` for CE length ``l_ce``."""
+        return x_per_m * l_ce - self.x_lo
+
+    @classmethod
+    def covering(cls, l_ce_min: float, l_ce_max: float, x_per_m: float,
+                 dxi: float = DEFAULT_DXI, x_lo: float = DEFAULT_X_LO,
+                 x_hi: float = DEFAULT_X_HI) -> "BondGrid":
+        """A fixed grid that keeps ``[x_lo, x_hi]`` covered for every l_CE in the range.
+
+        Anchored at ``l_ce_max`` (point 0 at ``x_lo`` there); shortening moves the points to
+        smaller x, so the grid extends to ``x_hi + k (l_ce_max − l_ce_min)``.
+        """
+        span = x_per_m * (l_ce_max - l_ce_min)
+        n_cells = math.ceil((x_hi - x_lo + span) / dxi)
+        return cls(dxi=dxi, x_lo=x_lo, x_hi=x_lo + n_cells * dxi)
+
+
+def isometric_lattice(dxi: float, lo: float = -0.6, hi: float = 1.6) -> np.ndarray:
+    """The lattice {j·Δξ} ∩ [lo, hi] on which M₀ (MODEL.md Eqn 10) is summed.
+
+    The steady isometric distribution f/(f+g) vanishes (below 1e-30) outside [−0.6, 1.6]
+    for σ ≤ 0.1; the sum is the same quadrature (same Δξ) as the one of the force.
+    """
+    j0 = math.floor(lo / dxi)
+    j1 = math.ceil(hi / dxi)
+    return dxi * np.arange(j0, j1 + 1)

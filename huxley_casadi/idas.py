@@ -1,0 +1,46 @@
+"""The DAE for CasADi's IDAS integrator, on a fixed grid covering a trial (MODEL.md §6).
+
+IDAS gets the model as it stands in MODEL.md: differential ``x = [n, γ]``, algebraic
+``z = l̃_CE``. The inputs change per interval of the integration grid (piecewise constant
+``u = (stim, t_k, a0…a3)``, l_MTC(t) = Σ a_i (t − t_k)^i): CasADi (≥ 3.6) stops at every
+grid point, so stimulus edges — grid points — are never stepped over. The grid of material
+points is fixed for the trial and covers its whole CE excursion (BondGrid.covering): IDAS
+is the reference integrator, the moving window of the collocation is checked against it.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from .model import HuxleyModel
+
+
+def dae_dict(model: HuxleyModel) -> dict:
+    """The DAE of ``model`` in CasADi's integrator form, with ``p = [params; anchor]``."""
+    t = ca.SX.sym("t")
+    u = ca.SX.sym("u", 6)
+    stim, tk, a = u[0], u[1], u[2:6]
+    tau = t - tk
+    l_mtc = a[0] + a[1] * tau + a[2] * tau ** 2 + a[3] * tau ** 3
+    subs_from = ca.vertcat(model.stim, model.l_mtc)
+    subs_to = ca.vertcat(stim, l_mtc)
+    ode, alg = ca.substitute([model.ode_expr, model.alg_expr], [subs_from], [subs_to])
+    return {"x": ca.vertcat(model.n, model.gamma), "z": model.z,
+            "p": ca.vertcat(model.p, model.c), "u": u, "t": t, "ode": ode, "alg": alg}
+
+
+DEFAULT_OPTIONS = {
+    "abstol": 1e-9,
+    "reltol": 1e-7,
+    "linear_solver": "csparse",   # the Jacobian is an arrowhead: sparse LU, not dense QR
+    "max_num_steps": 200000,
+    "calc_ic": False,             # consistent initial values are computed by us (#3481)
+    "max_order": 5,
+}
+
+
+def make_integrator(model: HuxleyModel, grid, options: dict | None = None) -> ca.Function:
+    """An IDAS integrator over the time grid ``grid`` (outputs at grid[1:])."""
+    opts = dict(DEFAULT_OPTIONS)
+    opts.update(options or {})
+    return ca.integrator("idas_trial", "idas", dae_dict(model), float(grid[0]),
+                         [float(g) for g in grid[1:]], opts)

@@ -1,0 +1,202 @@
+"""The Huxley MTC model as symbolic CasADi functions (MODEL.md §1–7).
+
+:class:`HuxleyModel` holds, for one :class:`~huxley_casadi.grid.BondGrid` size, the SX
+expressions of the DAE
+
+    differential  x = [n_0 … n_{N−1}, γ]           (Eqn 7, Eqn 6)
+    algebraic     z = l̃_CE = l_CE / l_CE,opt       (force balance, Eqn 2)
+
+with every numeric parameter an input (``p``, order of :data:`Parameters.NAMES`), so a
+built model is re-solved with new values without being rebuilt. The force balance
+(:meth:`HuxleyModel.force_balance`) is written once here and used by every integrator and
+by the export. The algebraic variable is scaled by l_CE,opt and the residual by F_max so
+that integrator tolerances mean the same for every animal.
+"""
+from __future__ import annotations
+
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from . import elements, rates
+from ._math import is_symbolic
+from .grid import BondGrid, isometric_lattice
+from .parameters import Parameters
+
+PARAM_NAMES = Parameters.NAMES
+
+
+def param_symbols(p: ca.SX) -> dict[str, ca.SX]:
+    """Name → symbol for the entries of the parameter vector ``p``."""
+    return {name: p[i] for i, name in enumerate(PARAM_NAMES)}
+
+
+def isometric_moment(P: dict, dxi: float):
+    """M₀ = Σ_j n_iso(x_j) x_j Δξ on the lattice of spacing Δξ, n_iso = f/(f+g) (Eqn 10).
+
+    ``P`` maps names to numbers or to CasADi symbols.
+    """
+    x = isometric_lattice(dxi)
+    symbolic = is_symbolic(*P.values())
+    xs = ca.DM(x) if symbolic else x
+    f = rates.attachment_rate(xs, P["f1"], P["sigma"])
+    g = rates.detachment_rate(xs, P["g1"], P["g2"], P["g3"], P["sigma"])
+    terms = f / (f + g) * xs
+    return dxi * (ca.sum1(terms) if symbolic else float(np.sum(terms)))
+
+
+class HuxleyModel:
+    """Symbolic functions of the model on a grid of ``grid.n_points`` material points.
+
+    Parameters
+    ----------
+    grid : BondGrid
+        Only ``n_points`` and ``dxi`` are structural; where the grid sits is the anchor
+        input ``c``.
+    """
+
+    def __init__(self, grid: BondGrid):
+        self.grid = grid
+        self.N = grid.n_points
+        N = self.N
+        self.n = ca.SX.sym("n", N)
+        self.gamma = ca.SX.sym("gamma")
+        self.z = ca.SX.sym("l_ce_rel")          # l_CE / l_CE,opt
+        self.l_mtc = ca.SX.sym("l_mtc")         # [m]
+        self.v_mtc = ca.SX.sym("v_mtc")         # [m/s] (only for export: dl_MTC/dt)
+        self.stim = ca.SX.sym("stim")
+        self.c = ca.SX.sym("anchor")            # grid anchor, units of h
+        self.p = ca.SX.sym("p", len(PARAM_NAMES))
+        self.P = param_symbols(self.p)
+        P = self.P
+        self.l_ce = self.z * P["l_ce_opt"]
+        self.x_per_m = P["s_opt"] / (2.0 * P["h"] * P["l_ce_opt"])
+        # Eqn 9: bond length of every material point
+        self.xj = ca.DM(grid.offsets) + self.x_per_m * self.l_ce - self.c
+        self.M0 = isometric_moment(P, grid.dxi)
+
+    # -- the pieces, each once ----------------------------------------------------------
+    def rates_at(self, x):
+        P = self.P
+        f = rates.attachment_rate(x, P["f1"], P["sigma"])
+        g = rates.detachment_rate(x, P["g1"], P["g2"], P["g3"], P["sigma"])
+        return f, g
+
+    def ce_force(self, n, x):
+        """F_CE = F_max Σ n_j x_j Δξ / M₀ (Eqn 10)."""
+        return self.P["F_max"] * self.grid.dxi * ca.dot(n, x) / self.M0
+
+    def force_balance(self, n, l_ce, l_mtc, x):
+        """The algebraic equation of the DAE, scaled by F_max (MODEL.md §6, Eqn 2):
+
+            0 = [F_SEE(l_MTC − l_CE) − F_PEE(l_CE) − F_CE(n, l_CE) − F_reg(l_CE)] / F_max
+        """
+        P = self.P
+        f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
+        f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
+        f_reg = elements.reg_force(l_ce, P["F_max"], P["l_ce_opt"], P["eps_reg"])
+        return (f_see - f_pee - self.ce_force(n, x) - f_reg) / P["F_max"]
+
+    def n_rate(self, n, q, fiso, x):
+        """dn_j/dt = q f_isom f(x_j) − (f(x_j) + g(x_j)) n_j (Eqn 7)."""
+        f, g = self.rates_at(x)
+        return q * fiso * f - (f + g) * n
+
+    def activation(self, gamma, l_ce):
+        P = self.P
+        q = elements.active_state(gamma, P["kappa"], P["n_coop"])
+        fiso = elements.f_isom(l_ce, P["l_ce_opt"], P["width"])
+        return q, fiso
+
+    def energetics(self, n, gamma, x):
+        """J1, J2 (detachment fluxes split at x_split), P_cb, P_act, P_tot (Eqns 11–13)."""
+        P = self.P
+        _, g = self.rates_at(x)
+        w = rates.split_weight(x, P["x_split"], P["sigma"])
+        flux = g * n * self.grid.dxi
+        j2 = ca.dot(w, flux)
+        j1 = ca.sum1(flux) - j2
+        p_cb = P["c1"] * j1 + P["c2"] * j2
+        p_act = P["c3"] * gamma
+        return j1, j2, p_cb, p_act, p_cb + p_act
+
+    # -- assembled expressions --------------------------------------------------------------
+    @cached_property
+    def ode_expr(self):
+        q, fiso = self.activation(self.gamma, self.l_ce)
+        P = self.P
+        dn = self.n_rate(self.n, q, fiso, self.xj)
+        dgamma = elements.gamma_rate(self.gamma, self.stim, P["tau_act"], P["tau_deact"])
+        return ca.vertcat(dn, dgamma)
+
+    @cached_property
+    def alg_expr(self):
+        return self.force_balance(self.n, self.l_ce, self.l_mtc, self.xj)
+
+    @cached_property
+    def output_expr(self) -> dict[str, ca.SX]:
+        P = self.P
+        q, fiso = self.activation(self.gamma, self.l_ce)
+        f_see = elements.see_force(self.l_mtc - self.l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
+        f_pee = elements.pee_force(self.l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
+        j1, j2, p_cb, p_act, p_tot = self.energetics(self.n, self.gamma, self.xj)
+        return dict(
+            force=f_see, f_ce=self.ce_force(self.n, self.xj), f_pee=f_pee,
+            l_ce=self.l_ce, gamma=self.gamma, q=q, j1=j1, j2=j2,
+            p_cb=p_cb, p_act=p_act, p_tot=p_tot,
+            residual=self.alg_expr * P["F_max"],
+            n_edge=ca.fmax(ca.fabs(self.n[0]), ca.fabs(self.n[-1])),
+        )
+
+    OUTPUTS = ("force", "f_ce", "f_pee", "l_ce", "gamma", "q", "j1", "j2",
+               "p_cb", "p_act", "p_tot", "residual", "n_edge")
+
+    @cached_property
+    def output_function(self) -> ca.Function:
+        """(x, z, l_mtc, c, p) → every output of a simulation (one column per sample)."""
+        x = ca.vertcat(self.n, self.gamma)
+        out = self.output_expr
+        return ca.Function("outputs", [x, self.z, self.l_mtc, self.c, self.p],
+                           [ca.vertcat(*[out[k] for k in self.OUTPUTS])],
+                           ["x", "z", "l_mtc", "anchor", "p"], ["y"])
+
+    @cached_property
+    def rest_residual(self) -> ca.Function:
+        """Passive force balance at rest (n = 0): (z, l_mtc, p) → residual / F_max (§6)."""
+        zero = ca.DM.zeros(self.N)
+        r = ca.substitute(self.force_balance(zero, self.l_ce, self.l_mtc, self.xj), self.c, 0)
+        return ca.Function("rest_residual", [self.z, self.l_mtc, self.p], [r])
+
+    def dae_functions(self) -> tuple[ca.Function, ca.Function]:
+        """(ode, alg) as Functions of (x, z, stim, l_mtc, anchor, p) — for the export."""
+        x = ca.vertcat(self.n, self.gamma)
+        args = [x, self.z, self.stim, self.l_mtc, self.c, self.p]
+        names = ["x", "z", "stim", "l_mtc", "anchor", "p"]
+        return (ca.Function("ode", args, [self.ode_expr], names, ["ode"]),
+                ca.Function("alg", args, [self.alg_expr], names, ["alg"]))
+
+
+def rest_state(params: Parameters, l_mtc0: float) -> tuple[float, float]:
+    """Consistent initial l̃_CE of the bundle at rest (MODEL.md §6), by a rootfinder.
+
+    With n = 0 the balance is F_SEE(l_MTC − l_CE) = F_PEE(l_CE) + F_reg(l_CE). Its left
+    side falls and its right side rises strictly with l_CE, so the root is unique; it is
+    bracketed and found with scipy's brentq (no reliance on IDAS calc_ic, CasADi #3481).
+    Returns (l̃_CE, γ_rest).
+    """
+    from scipy.optimize import brentq
+
+    P = params
+
+    def r(z):
+        l_ce = z * P.l_ce_opt
+        return (elements.see_force(l_mtc0 - l_ce, P.F_max, P.l_see_slack, P.eps_see)
+                - elements.pee_force(l_ce, P.F_max, P.l_pee_slack, P.eps_pee)
+                - elements.reg_force(l_ce, P.F_max, P.l_ce_opt, P.eps_reg)) / P.F_max
+
+    lo, hi = 0.2, l_mtc0 / P.l_ce_opt
+    if not (r(lo) > 0 > r(hi)):
+        lo, hi = 1e-3, 5.0
+    z = brentq(r, lo, hi, xtol=1e-15, rtol=1e-15, maxiter=200)
+    return float(z), P.gamma_rest

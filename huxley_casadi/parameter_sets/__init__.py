@@ -1,0 +1,1 @@
+"""Parameter sets, one module per source (PyBaMM style: author and year)."""

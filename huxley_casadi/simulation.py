@@ -1,0 +1,308 @@
+"""Simulating a trial: the :class:`Simulator` (built once, re-run with new parameters), the
+:class:`SimulationResult`, and the convenience function :func:`simulate`.
+
+Two integrators, one model (``model.HuxleyModel``):
+
+``"collocation"`` (default)
+    Radau IIA on a moving bond-length window (``collocation.RadauStepper``), mapaccum-ed
+    over the intervals of the trial's integration grid. Fast; used for identification.
+``"idas"``
+    CasADi's IDAS on a fixed grid covering the trial's CE excursion (``idas``). The
+    reference.
+
+The integration grid is the sample times plus every stimulus edge; outputs are reported
+on the sample times. Initial state: the bundle at rest (MODEL.md §6), computed by a
+rootfinder on the passive force balance.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from . import elements
+from .collocation import RadauStepper
+from .grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
+from .idas import make_integrator
+from .model import HuxleyModel, rest_state
+from .parameters import Parameters
+from .trial import Trial
+
+METHODS = ("collocation", "idas")
+#: force-balance residual above this (× F_max) at any sample means the solve failed
+RESIDUAL_TOL = 1e-8
+#: attached fraction above this at a window edge means the window was too narrow
+EDGE_TOL = 1e-5
+
+
+class SimulationError(RuntimeError):
+    """An integrator or Newton solve failed; the message names the trial and the status."""
+
+
+@dataclass
+class SimulationResult:
+    """Outputs on the trial's sample times (SI; powers in W kg⁻¹, fluxes in s⁻¹)."""
+
+    trial: str
+    method: str
+    t: np.ndarray
+    force: np.ndarray        # F_SEE, what the transducer measures [N]
+    f_ce: np.ndarray
+    f_pee: np.ndarray
+    l_ce: np.ndarray
+    gamma: np.ndarray
+    q: np.ndarray
+    j1: np.ndarray
+    j2: np.ndarray
+    p_cb: np.ndarray
+    p_act: np.ndarray
+    p_tot: np.ndarray
+    residual: np.ndarray     # force-balance residual [N]
+    n_edge: np.ndarray       # attached fraction at the grid's edges (window adequacy)
+    n_states: int
+    wall_time: float
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def max_residual(self) -> float:
+        return float(np.max(np.abs(self.residual)))
+
+
+@lru_cache(maxsize=16)
+def _model(n_points: int, dxi: float) -> HuxleyModel:
+    return HuxleyModel(BondGrid(dxi=dxi, x_lo=0.0, x_hi=(n_points - 1) * dxi))
+
+
+@lru_cache(maxsize=8)
+def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int) -> RadauStepper:
+    model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
+    return RadauStepper(model, max_shift=max_shift)
+
+
+@lru_cache(maxsize=64)
+def _trajectory(stepper: RadauStepper, n_steps: int) -> ca.Function:
+    return stepper.trajectory(n_steps)
+
+
+def ce_length_bounds(params: Parameters, trial: Trial, force_bound: float = 2.0) -> tuple[float, float]:
+    """Bounds on l_CE over a trial, from its l_MTC range (for a fixed grid, IDAS).
+
+    Shortest: l_MTC,min less the SEE at ``force_bound`` × F_max. Longest: the SEE at its
+    slack length, or the CE at rest when the SEE is slack (then l_CE = l_CE,opt).
+    """
+    P = params
+    l_see_hi = elements.see_length(force_bound * P.F_max, P.F_max, P.l_see_slack, P.eps_see)
+    lo = float(trial.l_mtc.min()) - float(l_see_hi)
+    hi = max(float(trial.l_mtc.max()) - P.l_see_slack, P.l_ce_opt)
+    margin = 0.005 * P.l_ce_opt
+    return lo - margin, hi + margin
+
+
+class Simulator:
+    """A trial's simulation, built once and re-run with any parameter values.
+
+    Parameters
+    ----------
+    trial : Trial
+    method : "collocation" or "idas"
+    dxi, x_lo, x_hi : bond-length grid spacing and extent (units of h); for
+        "collocation" the moving window, for "idas" the region kept covered by the fixed
+        grid over the trial's CE excursion (sized from ``params_for_grid``).
+    max_shift : collocation: largest re-anchoring per step, in cells.
+    idas_options : extra options for CasADi's IDAS.
+    params_for_grid : IDAS only: the parameters whose CE excursion the fixed grid covers
+        (default: those of the first run).
+    """
+
+    def __init__(self, trial: Trial, method: str = "collocation", *, dxi: float = DEFAULT_DXI,
+                 x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 6,
+                 idas_options: dict | None = None, pulse_width: float | None = None,
+                 params_for_grid: Parameters | None = None):
+        if method not in METHODS:
+            raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+        if not isinstance(trial, Trial):
+            raise TypeError(f"trial must be a Trial, got {type(trial).__name__}")
+        self.trial = trial
+        self.method = method
+        self.dxi, self.x_lo, self.x_hi = float(dxi), float(x_lo), float(x_hi)
+        BondGrid(self.dxi, self.x_lo, self.x_hi)  # validates
+        self.max_shift = int(max_shift)
+        self.idas_options = dict(idas_options or {})
+        self.pulse_width = pulse_width if pulse_width is not None else Parameters().pulse_width
+        self.grid, self.sample_index = trial.time_grid(self.pulse_width)
+        self.U = trial.interval_inputs(self.grid, self.pulse_width)
+        self._idas = None
+        self._idas_grid = None
+        self.build_time = 0.0
+        t0 = time.perf_counter()
+        if method == "collocation":
+            n_points = BondGrid(self.dxi, self.x_lo, self.x_hi).n_points
+            self.stepper = _stepper(n_points, self.dxi, self.x_lo, self.max_shift)
+            self.model = self.stepper.model
+            self.traj = _trajectory(self.stepper, self.grid.size - 1)
+            Ustep = self.U.copy()
+            Ustep[1] = np.diff(self.grid)   # (stim, dt, a0..a3)
+            self.Ustep = Ustep
+        elif params_for_grid is not None:
+            self._build_idas(params_for_grid)
+        self.build_time = time.perf_counter() - t0
+
+    # -- IDAS set-up ---------------------------------------------------------------------
+    def _build_idas(self, params: Parameters):
+        lo, hi = ce_length_bounds(params, self.trial)
+        bg = BondGrid.covering(lo, hi, params.x_per_m, self.dxi, self.x_lo, self.x_hi)
+        self._idas_grid = (bg, hi)
+        self.model = _model(bg.n_points, self.dxi)
+        self._idas = make_integrator(self.model, self.grid, self.idas_options)
+
+    def _check_params(self, params: Parameters):
+        if params.pulse_width != self.pulse_width:
+            raise ValueError(f"trial {self.trial.name!r}: the simulator was built for pulse width "
+                             f"{self.pulse_width} s, parameters have {params.pulse_width} s")
+
+    @property
+    def n_states(self) -> int:
+        return self.model.N + 2
+
+    # -- running -------------------------------------------------------------------------
+    def initial_state(self, params: Parameters):
+        z0, g0 = rest_state(params, float(self.trial.length_spline(self.grid[0])))
+        return z0, g0
+
+    def run(self, params: Parameters) -> SimulationResult:
+        """Simulate with ``params``; raises :class:`SimulationError` on a failed solve."""
+        self._check_params(params)
+        t0 = time.perf_counter()
+        z0, g0 = self.initial_state(params)
+        p = params.to_vector()
+        stats: dict = {}
+        if self.method == "collocation":
+            X0 = self.stepper.initial_state(z0, g0, params)
+            _, Y = self.traj(X0, self.Ustep, p)
+            Y = np.asarray(Y)
+            y0 = np.asarray(self.model.output_function(
+                np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[2, 0], X0[-1], p)).ravel()
+            Y = np.column_stack([y0, Y])
+        else:
+            if self._idas is None:
+                t_b = time.perf_counter()
+                self._build_idas(params)
+                self.build_time += time.perf_counter() - t_b
+                t0 = time.perf_counter()
+            bg, l_ref = self._idas_grid
+            c = bg.anchor(l_ref, params.x_per_m)
+            x0 = np.concatenate([np.zeros(self.model.N), [g0]])
+            try:
+                res = self._idas(x0=x0, z0=z0, p=np.concatenate([p, [c]]), u=self.U)
+            except RuntimeError as e:
+                raise SimulationError(f"trial {self.trial.name!r}: IDAS failed: {_first_line(e)}") from None
+            xf = np.column_stack([x0, np.asarray(res["xf"])])
+            zf = np.concatenate([[z0], np.asarray(res["zf"]).ravel()])
+            lm = np.concatenate([self.U[2], [float(self.trial.length_spline(self.grid[-1]))]])
+            outf = self.model.output_function.map(xf.shape[1])
+            Y = np.asarray(outf(xf, zf, lm, c, p))
+            st = self._idas.stats()
+            stats = {k: st[k] for k in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters")
+                     if k in st}
+        wall = time.perf_counter() - t0
+        Y = Y[:, self.sample_index]
+        out = dict(zip(HuxleyModel.OUTPUTS, Y))
+        result = SimulationResult(trial=self.trial.name, method=self.method, t=self.trial.t.copy(),
+                                  n_states=self.n_states, wall_time=wall, stats=stats, **out)
+        self._verify(result, params)
+        return result
+
+    def _verify(self, r: SimulationResult, params: Parameters):
+        bad = ~np.isfinite(r.force) | (np.abs(r.residual) > RESIDUAL_TOL * params.F_max)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise SimulationError(
+                f"trial {self.trial.name!r}: {self.method} solve failed at t = {r.t[i]:.6g} s "
+                f"(force-balance residual {r.residual[i]:.3g} N > {RESIDUAL_TOL:g} F_max)")
+        if float(np.max(r.n_edge)) > EDGE_TOL:
+            warnings.warn(f"trial {self.trial.name!r}: attached fraction {np.max(r.n_edge):.2g} at "
+                          f"the edge of the bond-length grid; widen x_lo/x_hi", RuntimeWarning,
+                          stacklevel=3)
+
+    # -- symbolic use (sensitivities, identification) -------------------------------------
+    def symbolic_outputs(self, p: ca.MX, params: Parameters) -> ca.MX:
+        """Outputs on the sample times as an MX expression of the parameter vector ``p``.
+
+        The initial state depends on ``p`` through a rootfinder on the passive balance, so
+        derivatives with respect to static parameters are right too. ``params`` gives the
+        numeric values used for the structural choices (IDAS grid extent).
+        """
+        z0 = self._rest_z(p, params)
+        g0 = p[Parameters.NAMES.index("gamma_rest")]
+        if self.method == "collocation":
+            mdl = self.model
+            k = p[Parameters.NAMES.index("s_opt")] / (2 * p[Parameters.NAMES.index("h")]
+                                                      * p[Parameters.NAMES.index("l_ce_opt")])
+            l_opt = p[Parameters.NAMES.index("l_ce_opt")]
+            c0 = k * z0 * l_opt - mdl.grid.x_lo
+            X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0)
+            _, Y = self.traj(X0, self.Ustep, p)
+            y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[2, 0], c0, p)
+            Y = ca.horzcat(y0, Y)
+        else:
+            if self._idas is None:
+                self._build_idas(params)
+            bg, l_ref = self._idas_grid
+            c = bg.anchor(l_ref, params.x_per_m)
+            mdl = self.model
+            x0 = ca.vertcat(ca.MX.zeros(mdl.N), g0)
+            res = self._idas(x0=x0, z0=z0, p=ca.vertcat(p, c), u=self.U)
+            xf = ca.horzcat(x0, res["xf"])
+            zf = ca.horzcat(z0, res["zf"])
+            lm = np.concatenate([self.U[2], [float(self.trial.length_spline(self.grid[-1]))]])
+            Y = mdl.output_function.map(self.grid.size)(xf, zf, lm.reshape(1, -1), c, p)
+        return Y[:, self.sample_index.tolist()]
+
+    def _rest_z(self, p: ca.MX, params: Parameters):
+        """l̃_CE at rest as a differentiable function of ``p`` (Newton from the brentq root)."""
+        z0, _ = self.initial_state(params)
+        zsym = ca.MX.sym("zr")
+        psym = ca.MX.sym("pr", p.numel())
+        G = ca.Function("rest_G", [zsym, psym],
+                        [self.model.rest_residual(zsym, float(self.U[2, 0]), psym)])
+        rf = ca.rootfinder("rest_newton", "newton", G, {"abstol": 1e-14, "max_iter": 50})
+        return rf(z0, p)
+
+    def sensitivities(self, params: Parameters, names=("f1", "g2", "g3", "tau_act",
+                                                        "tau_deact", "kappa")):
+        """(force [N] on the samples, d force / d θ for θ in ``names``: n_samples × n)."""
+        idx = [Parameters.NAMES.index(n) for n in names]
+        theta = ca.MX.sym("theta", len(idx))
+        pnum = params.to_vector()
+        p = ca.vertcat(*[theta[idx.index(i)] if i in idx else pnum[i]
+                         for i in range(len(pnum))])
+        Y = self.symbolic_outputs(p, params)
+        force = Y[HuxleyModel.OUTPUTS.index("force"), :].T
+        key = tuple(names)
+        if getattr(self, "_sens_key", None) != key:
+            self._sens_fun = ca.Function("sens", [theta], [force, ca.jacobian(force, theta)])
+            self._sens_key = key
+        f, J = self._sens_fun(pnum[idx])
+        return np.asarray(f).ravel(), np.asarray(J)
+
+
+def _first_line(e: Exception) -> str:
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return lines[-1] if lines else repr(e)
+
+
+def simulate(params: Parameters, trial: Trial, method: str = "collocation", **options) -> SimulationResult:
+    """Simulate ``trial`` with ``params`` (MODEL.md §6) and return its outputs.
+
+    ``method`` is "collocation" (Radau IIA, moving window) or "idas"; ``options`` go to
+    :class:`Simulator` (``dxi``, ``x_lo``, ``x_hi``, ``max_shift``, ``idas_options``).
+    """
+    if not isinstance(params, Parameters):
+        raise TypeError(f"params must be Parameters, got {type(params).__name__}")
+    sim = Simulator(trial, method, pulse_width=params.pulse_width, params_for_grid=params
+                    if method == "idas" else None, **options)
+    return sim.run(params)

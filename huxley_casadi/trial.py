@@ -1,0 +1,161 @@
+"""A trial: the inputs and measurements of one recording, checked at the boundary.
+
+A :class:`Trial` holds the samples as recorded, in SI units: ``t`` [s], ``l_mtc`` [m],
+``pulse_times`` [s] and optionally the measured ``force`` [N]. It also builds what the
+integrators need: the stimulus (blocks of width ``pulse_width``, MODEL.md §1) and a smooth
+interpolation of ``l_mtc`` with a consistent velocity (a cubic spline).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Mapping
+
+import numpy as np
+from scipy import interpolate
+
+KINDS = ("force_length", "force_frequency", "sinusoid", "metabolic", "unknown")
+
+#: l_MTC outside this range cannot be SI metres (mm passed as m, or a unit slip)
+L_MIN, L_MAX = 1e-4, 1.0
+
+
+def _fail(name: str, msg: str):
+    raise ValueError(f"trial {name!r}: {msg}")
+
+
+@dataclass(frozen=True, eq=False)
+class Trial:
+    """One recording (SI units). Invalid input raises one ``ValueError`` naming the trial.
+
+    Parameters
+    ----------
+    t : sample times [s], strictly increasing.
+    l_mtc : MTC length at the sample times [m].
+    pulse_times : start times of the stimulus pulses [s], within the trial.
+    force : measured force at the sample times [N] (optional).
+    name : the trial's name, used in every message.
+    kind : one of :data:`KINDS`.
+    meta : condition attributes (amplitude, frequency, phase, …), free form.
+    smooth_length : interpolate ``l_mtc`` with a smoothing spline (GCV) instead of an
+        interpolating one. Use it for measured, quantised lengths: an interpolating spline
+        through 12-bit steps has a jagged velocity, and Huxley forces follow the velocity.
+    """
+
+    t: np.ndarray
+    l_mtc: np.ndarray
+    pulse_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force: np.ndarray | None = None
+    name: str = "trial"
+    kind: str = "unknown"
+    meta: Mapping[str, Any] = field(default_factory=dict)
+    smooth_length: bool = False
+
+    def __post_init__(self):
+        name = self.name
+        t = np.asarray(self.t, dtype=float)
+        l = np.asarray(self.l_mtc, dtype=float)
+        pt = np.atleast_1d(np.asarray(self.pulse_times, dtype=float))
+        if t.ndim != 1 or t.size < 4:
+            _fail(name, f"t must be a 1-D array of at least 4 samples, got shape {t.shape}")
+        if l.shape != t.shape:
+            _fail(name, f"l_mtc has {l.size} samples but t has {t.size} (mismatched array lengths)")
+        if not np.all(np.isfinite(t)):
+            _fail(name, "t contains NaN or inf")
+        if np.any(np.diff(t) <= 0):
+            i = int(np.argmax(np.diff(t) <= 0))
+            _fail(name, f"t is not strictly increasing (sample {i + 1}: {t[i + 1]!r} after {t[i]!r})")
+        if not np.all(np.isfinite(l)):
+            i = int(np.argmax(~np.isfinite(l)))
+            _fail(name, f"l_mtc contains NaN or inf (sample {i})")
+        if l.min() < L_MIN or l.max() > L_MAX:
+            _fail(name, f"l_mtc spans [{l.min():.4g}, {l.max():.4g}] m: not plausible SI metres "
+                        f"(expected within [{L_MIN}, {L_MAX}] m; mm passed as m?)")
+        if pt.ndim != 1 or not np.all(np.isfinite(pt)):
+            _fail(name, "pulse_times must be a 1-D array of finite times")
+        if pt.size and (pt.min() < t[0] or pt.max() > t[-1]):
+            _fail(name, f"pulse times [{pt.min():.4g}, {pt.max():.4g}] s lie outside the trial "
+                        f"[{t[0]:.4g}, {t[-1]:.4g}] s")
+        if np.any(np.diff(pt) < 0):
+            _fail(name, "pulse_times are not sorted")
+        f = None
+        if self.force is not None:
+            f = np.asarray(self.force, dtype=float)
+            if f.shape != t.shape:
+                _fail(name, f"force has {f.size} samples but t has {t.size} (mismatched array lengths)")
+            if not np.all(np.isfinite(f)):
+                _fail(name, "force contains NaN or inf")
+        if self.kind not in KINDS:
+            _fail(name, f"unknown kind {self.kind!r} (expected one of {', '.join(KINDS)})")
+        for k, v in (("t", t), ("l_mtc", l), ("pulse_times", pt), ("force", f)):
+            if v is not None:
+                v.setflags(write=False)
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "meta", dict(self.meta))
+
+    # -- derived -----------------------------------------------------------------------
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def stimulus_intervals(self, pulse_width: float) -> np.ndarray:
+        """Merged [on, off] intervals of stimulation, clipped to the trial (MODEL.md §1)."""
+        out: list[list[float]] = []
+        for tp in self.pulse_times:
+            on, off = tp, min(tp + pulse_width, self.t[-1])
+            if out and on <= out[-1][1]:
+                out[-1][1] = max(out[-1][1], off)
+            elif off > on:
+                out.append([on, off])
+        return np.array(out, dtype=float).reshape(-1, 2)
+
+    def stim_at(self, times, pulse_width: float) -> np.ndarray:
+        """Stimulus value (0 or 1) on [t, t') intervals starting at ``times``."""
+        times = np.asarray(times, dtype=float)
+        s = np.zeros_like(times)
+        for on, off in self.stimulus_intervals(pulse_width):
+            s[(times >= on) & (times < off)] = 1.0
+        return s
+
+    @cached_property
+    def length_spline(self) -> interpolate.PPoly:
+        """C² cubic interpolation of l_MTC(t) as a piecewise polynomial (knots at samples)."""
+        if self.smooth_length:
+            spl = interpolate.make_smoothing_spline(self.t, self.l_mtc)
+            return interpolate.PPoly.from_spline(spl)
+        return interpolate.CubicSpline(self.t, self.l_mtc, bc_type="not-a-knot")
+
+    def time_grid(self, pulse_width: float) -> tuple[np.ndarray, np.ndarray]:
+        """Integration grid: the sample times plus every stimulus edge inside the trial.
+
+        Returns ``(grid, sample_index)`` where ``grid[sample_index] == t``. Integration
+        restarts at every grid point, so stimulus edges are never smeared.
+        """
+        edges = self.stimulus_intervals(pulse_width).ravel()
+        edges = edges[(edges > self.t[0]) & (edges < self.t[-1])]
+        grid = np.union1d(self.t, edges)
+        # drop edges closer than 1 ns to a sample: they coincide with it
+        keep = np.ones(grid.size, dtype=bool)
+        d = np.diff(grid)
+        keep[1:] = d > 1e-9
+        is_sample = np.isin(grid, self.t)
+        keep |= is_sample
+        grid = grid[keep]
+        idx = np.searchsorted(grid, self.t)
+        return grid, idx
+
+    def interval_inputs(self, grid: np.ndarray, pulse_width: float) -> np.ndarray:
+        """Per interval [grid_k, grid_k+1): stim and the local cubic of l_MTC.
+
+        Row layout: (stim, t_k, a0, a1, a2, a3) with l_MTC(t) = Σ a_i (t − t_k)^i — exact
+        for the spline because every sample time (knot) is a grid point.
+        """
+        s = self.length_spline
+        tk = grid[:-1]
+        mid = 0.5 * (grid[:-1] + grid[1:])
+        a0 = s(tk)
+        a1 = s(tk, 1)
+        a2 = s(tk, 2) / 2.0
+        a3 = s(mid, 3) / 6.0
+        stim = self.stim_at(tk, pulse_width)
+        return np.vstack([stim, tk, a0, a1, a2, a3])
