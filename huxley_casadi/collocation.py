@@ -7,17 +7,31 @@ Function; a trial is the step ``mapaccum``-ed over its intervals (CasADi's sysid
 Structure used, and why it is fast:
 
 * Given the two stage values of l̃_CE, the collocation equations of every material point
-  are a 2×2 *linear* system (Eqn 7 is linear in n); it is solved in closed form. The only
-  nonlinear unknowns left are the two stage lengths, found by Newton (CasADi
-  ``rootfinder``) on the force balance (Eqn 2) at the two stages. Derivatives of the step
-  follow from the implicit function theorem, exactly.
-* γ obeys a linear ODE with a constant input over a step (stimulus edges are grid points),
-  so it is integrated exactly.
-* The grid is a fixed-size window ``[x_lo, x_hi]`` of material points. At the start of each
-  step it is re-anchored by a whole number of cells (at most ``max_shift``) to follow the
-  CE: point j takes the value of point j − m, entering points carry n = 0. The shift only
-  relabels material points (exact, MODEL.md §5); the window's edges carry n ≈ 0, which is
-  checked along every simulation (output ``n_edge``).
+  are a 2×2 *linear* system (Eqn 7 is linear in n), solved in closed form. The only
+  nonlinear unknowns left are the two stage lengths, found by Newton's method on the force
+  balance (Eqn 2) at the two stages.
+* γ obeys a linear ODE with a constant input over a step (stimulus edges are grid
+  points), so it is integrated exactly.
+* The grid is a fixed-size window of material points. At the start of each step it is
+  re-anchored by a whole number of cells (at most ``max_shift``) to follow the CE: point j
+  takes the value of point j − m, entering points carry n = 0. The shift only relabels
+  material points (exact, MODEL.md §5); that the window's edges carry n ≈ 0 is checked
+  along every simulation (output ``n_edge``).
+
+Two Newton variants give the same step:
+
+``"unrolled"`` (fast)
+    Pure SX: a fixed number of Newton iterations written out, then one more evaluation at
+    the result. Because the window follows the CE, point j always sits within ``band`` of
+    x_lo + j·Δξ, so the normal CDF/density terms of the rates that are exactly 0 or 1 there
+    (farther than 8.5σ from a kink) are left out at build time. The step reports its
+    Newton residual and how far the window lagged (``lag``); the simulator falls back to
+    the robust variant for a trial where either is out of bounds. Derivatives: the last
+    Newton update x_K = x_{K-1} − J⁻¹G makes dx_K/dp = −J⁻¹ ∂G/∂p + O(‖G‖), the implicit-
+    function derivative, once converged.
+``"rootfinder"`` (robust)
+    CasADi's ``rootfinder`` (Newton to ``abstol``, derivatives by the implicit function
+    theorem), every normal evaluated.
 """
 from __future__ import annotations
 
@@ -26,58 +40,127 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from . import elements, rates
+from ._math import Phi, phi
 from .model import HuxleyModel
 
 # Radau IIA, two stages
 _C = (1.0 / 3.0, 1.0)
 _A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
 
-#: layout of the per-interval input (see Trial.interval_inputs, with dt instead of t_k)
-U_NAMES = ("stim", "dt", "a0", "a1", "a2", "a3")
+#: layout of the per-interval input (Trial.interval_inputs with dt in place of t_k)
+U_NAMES = ("stim", "xb", "dt", "a0", "a1", "a2", "a3")
+#: extra outputs of a step, after the model's (see HuxleyModel.OUTPUTS)
+STEP_EXTRAS = ("lag", "newton_res")
+#: normals farther than this many σ from their kink are exactly 0 or 1 in double precision
+_TAIL = 8.5
 
 
 class RadauStepper:
     """The collocation step on ``model``'s window.
 
-    The carried state is ``[n (N), γ, l̃_CE, c]`` (c the anchor); the interval input is
-    (stim, dt, a0…a3) with l_MTC(τ) = Σ a_i τ^i on the interval; ``p`` the parameters.
+    Carried state ``[n (N), γ, l̃_CE, c]`` (c the anchor); interval input
+    (stim, xb, dt, a0…a3) with l_MTC(τ) = Σ a_i τ^i on the interval; ``p`` the parameters.
+
+    Parameters
+    ----------
+    newton : "unrolled" or "rootfinder" (see module docstring).
+    iterations : Newton iterations of the unrolled variant.
+    band : unrolled variant: largest distance [h] of the window from its anchor position
+        for which the pruned normals are exact; beyond it the step reports ``lag > band``.
+    sigma, x_split : unrolled variant: the values of σ and x_split the pruning is built
+        for (they are fixed in MODEL.md §9); other values use the robust variant.
+    outputs : "all" (every model output) or "force" (force, residual, n_edge — cheaper, for
+        fitting).
     """
 
-    def __init__(self, model: HuxleyModel, max_shift: int = 6, abstol: float = 1e-12,
+    def __init__(self, model: HuxleyModel, max_shift: int = 6, *, newton: str = "unrolled",
+                 iterations: int = 3, band: float = 0.3, sigma: float = 0.05,
+                 x_split: float = 0.8, outputs: str = "all", abstol: float = 1e-12,
                  max_iter: int = 30):
+        if newton not in ("unrolled", "rootfinder"):
+            raise ValueError(f"newton {newton!r}: expected 'unrolled' or 'rootfinder'")
+        if outputs not in ("all", "force"):
+            raise ValueError(f"outputs {outputs!r}: expected 'all' or 'force'")
         self.model = model
-        self.max_shift = max_shift
+        self.N = model.N
+        self.max_shift = int(max_shift)
+        self.newton = newton
+        self.iterations = int(iterations)
+        self.band = float(band)
+        self.sigma = float(sigma)
+        self.x_split = float(x_split)
+        self.outputs = outputs
         self.abstol = abstol
         self.max_iter = max_iter
-        self.N = model.N
+
+    OUTPUT_NAMES_FORCE = ("force", "residual", "n_edge")
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        base = HuxleyModel.OUTPUTS if self.outputs == "all" else self.OUTPUT_NAMES_FORCE
+        return tuple(base) + STEP_EXTRAS
 
     @property
     def n_state(self) -> int:
         return self.N + 3
 
-    @cached_property
-    def _stage_functions(self):
-        """SX: residual of the two stage force balances, and the stage values of n."""
+    def accepts(self, params) -> bool:
+        """Whether the fast variant's pruning is valid for these parameter values."""
+        return self.newton == "rootfinder" or (params.sigma <= self.sigma
+                                               and params.x_split == self.x_split)
+
+    # -- per-point pieces ---------------------------------------------------------------
+    def _normals(self, x, sig):
+        """(Φa, Φb, φa, φb) at the window points, pruned where exactly 0/1 (unrolled)."""
+        if self.newton == "rootfinder":
+            return rates.normals(x, sig)
+        centres = self.model.grid.x_lo + self.model.grid.offsets
+        tail = _TAIL * self.sigma
+        out = [[], [], [], []]
+        for j, xc in enumerate(centres):
+            xj = x[j]
+            for kink, (iP, ip) in ((0.0, (0, 2)), (1.0, (1, 3))):
+                d_lo, d_hi = xc - self.band - kink, xc + self.band - kink
+                if d_hi < -tail:
+                    out[iP].append(0.0), out[ip].append(0.0)
+                elif d_lo > tail:
+                    out[iP].append(1.0), out[ip].append(0.0)
+                else:
+                    u = (xj - kink) / sig
+                    out[iP].append(Phi(u)), out[ip].append(phi(u))
+        return tuple(ca.vertcat(*v) for v in out)
+
+    def _split_weight(self, x, sig, x_split):
+        if self.newton == "rootfinder":
+            return rates.split_weight(x, x_split, sig)
+        centres = self.model.grid.x_lo + self.model.grid.offsets
+        tail = _TAIL * self.sigma
+        w = []
+        for j, xc in enumerate(centres):
+            if xc + self.band - self.x_split < -tail:
+                w.append(0.0)
+            elif xc - self.band - self.x_split > tail:
+                w.append(1.0)
+            else:
+                w.append(Phi((x[j] - x_split) / sig))
+        return ca.vertcat(*w)
+
+    def _stages(self, Z, n0, q, lm, c, dt, P, k):
+        """Stage values N1, N2 of every point and the two stage residuals, for stage
+        lengths Z (l̃_CE). Returns (res, N2, x2, g2)."""
         m = self.model
-        N = self.N
-        P = m.P
-        Z = ca.SX.sym("Z", 2)           # stage values of l̃_CE
-        n0 = ca.SX.sym("n0", N)
-        q = ca.SX.sym("q", 2)           # active state at the stages
-        lm = ca.SX.sym("lm", 2)         # l_MTC at the stages
-        c = ca.SX.sym("c")
-        dt = ca.SX.sym("dt")
-        p = m.p
         offs = ca.DM(m.grid.offsets)
-        xs, alpha, beta, lce = [], [], [], []
+        xs, alpha, beta, lce, gs = [], [], [], [], []
         for i in range(2):
             l_ce = Z[i] * P["l_ce_opt"]
-            x = offs + m.x_per_m * l_ce - c
-            f, g = m.rates_at(x)
-            _, fiso = m.activation(0.0, l_ce)
+            x = offs + k * l_ce - c                                    # Eqn 9
+            f, g = m.rates_at(x, self._normals(x, P["sigma"]))
+            fiso = elements.f_isom(l_ce, P["l_ce_opt"], P["width"])    # Eqn 4
             xs.append(x)
             lce.append(l_ce)
-            alpha.append(q[i] * fiso * f)
+            gs.append(g)
+            alpha.append(q[i] * fiso * f)                              # Eqn 7 input
             beta.append(f + g)
         (a11, a12), (a21, a22) = _A
         # (I + dt A diag(β)) N = n0 + dt A α, per point, by Cramer's rule
@@ -92,23 +175,12 @@ class RadauStepper:
         N2 = (m11 * r2 - m21 * r1) / det
         res = ca.vertcat(m.force_balance(N1, lce[0], lm[0], xs[0]),
                          m.force_balance(N2, lce[1], lm[1], xs[1]))
-        args = [Z, n0, q, lm, c, dt, p]
-        names = ["Z", "n0", "q", "lm", "c", "dt", "p"]
-        G = ca.Function("stage_residual", args, [res], names, ["res"])
-        Nend = ca.Function("stage_n", args, [N2], names, ["n_end"])
-        return G, Nend
-
-    @cached_property
-    def rootfinder(self) -> ca.Function:
-        G, _ = self._stage_functions
-        return ca.rootfinder("stage_newton", "newton", G,
-                             {"abstol": self.abstol, "max_iter": self.max_iter,
-                              "error_on_fail": False, "line_search": False})
+        return res, N2, xs[1], gs[1]
 
     def _shift(self, n, m):
-        """Point j takes the value of point j − m (m in [−S, S]); entering points get 0."""
+        """Point j takes the value of point j − m (|m| ≤ max_shift); entering points get 0."""
         N = self.N
-        out = ca.MX.zeros(N) if isinstance(n, ca.MX) else ca.SX.zeros(N)
+        out = 0
         for s in range(-self.max_shift, self.max_shift + 1):
             if s > 0:
                 sh = ca.vertcat(ca.DM.zeros(s), n[: N - s])
@@ -119,47 +191,91 @@ class RadauStepper:
             out = out + ca.if_else(m == s, sh, 0)
         return out
 
-    @cached_property
-    def step(self) -> ca.Function:
-        """(X, U, p) → (X⁺, y⁺): one interval; y⁺ the model outputs at its end."""
+    # -- the step -----------------------------------------------------------------------
+    def _pre(self, X, U):
+        """Re-anchoring, γ and q at the stages, l_MTC at the stages, predictor (SX)."""
         mdl = self.model
         N = self.N
-        X = ca.MX.sym("X", self.n_state)
-        U = ca.MX.sym("U", len(U_NAMES))
-        p = ca.MX.sym("p", mdl.p.numel())
+        P = mdl.P
         n, gamma, z, c = X[:N], X[N], X[N + 1], X[N + 2]
-        stim, dt = U[0], U[1]
-        a = U[2:6]
-        pd = {name: p[i] for i, name in enumerate(mdl.P)}
-        k = pd["s_opt"] / (2.0 * pd["h"] * pd["l_ce_opt"])
+        stim, xb, dt = U[0], U[1], U[2]
+        a = U[3:7]
+        k = mdl.x_per_m
         # re-anchor by whole cells so that point 0 sits at x_lo (bounded per step)
-        drift = (k * z * pd["l_ce_opt"] - c - mdl.grid.x_lo) / mdl.grid.dxi
+        drift = (k * z * P["l_ce_opt"] - c - mdl.grid.x_lo) / mdl.grid.dxi
         m = ca.fmin(ca.fmax(ca.floor(drift + 0.5), -self.max_shift), self.max_shift)
         n = self._shift(n, m)
         c = c + m * mdl.grid.dxi
-        # γ exactly (linear ODE, constant stimulus on the step)
-        tau = pd["tau_deact"] + (pd["tau_act"] - pd["tau_deact"]) * stim
+        # γ exactly (linear ODE with constant stimulus on the step, Eqn 6); q by Eqn 5
+        tau = P["tau_deact"] + (P["tau_act"] - P["tau_deact"]) * stim
         gam = [stim + (gamma - stim) * ca.exp(-ci * dt / tau) for ci in _C]
-        qs = ca.vertcat(*[(1 + pd["kappa"] ** pd["n_coop"]) * ca.fmax(g_, 0) ** pd["n_coop"]
-                          / (ca.fmax(g_, 0) ** pd["n_coop"] + pd["kappa"] ** pd["n_coop"])
-                          for g_ in gam])
-        taus = [ci * dt for ci in _C]
-        lm = ca.vertcat(*[a[0] + a[1] * t_ + a[2] * t_ ** 2 + a[3] * t_ ** 3 for t_ in taus])
+        qs = ca.vertcat(*[elements.active_state(g_, P["kappa"], P["n_coop"]) for g_ in gam]) * xb
+        lm = ca.vertcat(*[a[0] + a[1] * t_ + a[2] * t_ ** 2 + a[3] * t_ ** 3
+                          for t_ in (ci * dt for ci in _C)])
         # predictor: the CE follows the MTC (stiff SEE)
-        Z0 = z + (lm - a[0]) / pd["l_ce_opt"]
-        Z = self.rootfinder(Z0, n, qs, lm, c, dt, p)
-        _, Nend = self._stage_functions
-        n_new = Nend(Z, n, qs, lm, c, dt, p)
+        Z0 = z + (lm - a[0]) / P["l_ce_opt"]
+        return dict(n=n, c=c, gam=gam, qs=qs, lm=lm, dt=dt, Z0=Z0, k=k)
+
+    def _post(self, Z, pre):
+        """State after the step and outputs at its end, for stage lengths Z (SX)."""
+        mdl = self.model
+        P = mdl.P
+        k, c, lm = pre["k"], pre["c"], pre["lm"]
+        res, n_new, x2, g2 = self._stages(Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k)
         z_new = Z[1]
-        X_new = ca.vertcat(n_new, gam[1], z_new, c)
-        y = mdl.output_function(ca.vertcat(n_new, gam[1]), z_new, lm[1], c, p)
-        return ca.Function("radau_step", [X, U, p], [X_new, y], ["X", "U", "p"], ["Xf", "y"])
+        l_ce = z_new * P["l_ce_opt"]
+        lag = ca.fmax(ca.fabs(k * Z[0] * P["l_ce_opt"] - c - mdl.grid.x_lo),
+                      ca.fabs(k * l_ce - c - mdl.grid.x_lo))
+        X_new = ca.vertcat(n_new, pre["gam"][1], z_new, c)
+        if self.outputs == "all":
+            w = self._split_weight(x2, P["sigma"], P["x_split"])
+            out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, g=g2, w=w)
+            y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS])
+        else:
+            f_see = elements.see_force(lm[1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
+            y = ca.vertcat(f_see, res[1] * P["F_max"],
+                           ca.fmax(ca.fabs(n_new[0]), ca.fabs(n_new[-1])))
+        return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res)))
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """(X, U, p) → (X⁺, y⁺): one interval; y⁺ the outputs at its end."""
+        mdl = self.model
+        X = ca.SX.sym("X", self.n_state)
+        U = ca.SX.sym("U", len(U_NAMES))
+        p = mdl.p
+        pre = self._pre(X, U)
+        Zs = ca.SX.sym("Zs", 2)
+        res_s = self._stages(Zs, pre["n"], pre["qs"], pre["lm"], pre["c"], pre["dt"],
+                             mdl.P, pre["k"])[0]
+        names = (["X", "U", "p"], ["Xf", "y"])
+        if self.newton == "unrolled":
+            GJ = ca.Function("GJ", [Zs, X, U, p], [res_s, ca.jacobian(res_s, Zs)])
+            Z = pre["Z0"]
+            for _ in range(self.iterations):
+                G, J = GJ(Z, X, U, p)
+                det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+                Z = Z - ca.vertcat(J[1, 1] * G[0] - J[0, 1] * G[1],
+                                   J[0, 0] * G[1] - J[1, 0] * G[0]) / det
+            X_new, y = self._post(Z, pre)
+            return ca.Function("radau_step", [X, U, p], [X_new, y], *names, {"cse": True})
+        # robust: CasADi rootfinder on the SX residual, SX post-step
+        G = ca.Function("G", [Zs, ca.vertcat(X, U, p)], [res_s])
+        rf = ca.rootfinder("stage_newton", "newton", G,
+                           {"abstol": self.abstol, "max_iter": self.max_iter,
+                            "error_on_fail": False})
+        Zp = ca.SX.sym("Zp", 2)
+        post = ca.Function("post", [Zp, X, U, p], list(self._post(Zp, pre)))
+        z0f = ca.Function("Z0", [X, U, p], [pre["Z0"]])
+        Xm, Um, pm = ca.MX.sym("X", X.sparsity()), ca.MX.sym("U", U.sparsity()), ca.MX.sym("p", p.sparsity())
+        Zm = rf(z0f(Xm, Um, pm), ca.vertcat(Xm, Um, pm))
+        X_new, y = post(Zm, Xm, Um, pm)
+        return ca.Function("radau_step", [Xm, Um, pm], [X_new, y], *names)
 
     def trajectory(self, n_steps: int) -> ca.Function:
-        """(X0, U[6 × n_steps], p) → (X[:, n_steps], y[:, n_steps]) by ``mapaccum``."""
+        """(X0, U[7 × n_steps], p) → (X[:, n_steps], y[:, n_steps]) by ``mapaccum``."""
         return self.step.mapaccum("radau_traj", n_steps, [0], [0])
 
     def initial_state(self, z0: float, gamma0: float, params) -> np.ndarray:
-        mdl = self.model
-        c0 = mdl.grid.anchor(z0 * params.l_ce_opt, params.x_per_m)
+        c0 = self.model.grid.anchor(z0 * params.l_ce_opt, params.x_per_m)
         return np.concatenate([np.zeros(self.N), [gamma0, z0, c0]])

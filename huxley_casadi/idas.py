@@ -2,7 +2,7 @@
 
 IDAS gets the model as it stands in MODEL.md: differential ``x = [n, γ]``, algebraic
 ``z = l̃_CE``. The inputs change per interval of the integration grid (piecewise constant
-``u = (stim, t_k, a0…a3)``, l_MTC(t) = Σ a_i (t − t_k)^i): CasADi (≥ 3.6) stops at every
+``u = (stim, xb, t_k, a0…a3)``, l_MTC(t) = Σ a_i (t − t_k)^i): CasADi (≥ 3.6) stops at every
 grid point, so stimulus edges — grid points — are never stepped over. The grid of material
 points is fixed for the trial and covers its whole CE excursion (BondGrid.covering): IDAS
 is the reference integrator, the moving window of the collocation is checked against it.
@@ -17,12 +17,12 @@ from .model import HuxleyModel
 def dae_dict(model: HuxleyModel) -> dict:
     """The DAE of ``model`` in CasADi's integrator form, with ``p = [params; anchor]``."""
     t = ca.SX.sym("t")
-    u = ca.SX.sym("u", 6)
-    stim, tk, a = u[0], u[1], u[2:6]
+    u = ca.SX.sym("u", 7)
+    stim, xb, tk, a = u[0], u[1], u[2], u[3:7]
     tau = t - tk
     l_mtc = a[0] + a[1] * tau + a[2] * tau ** 2 + a[3] * tau ** 3
-    subs_from = ca.vertcat(model.stim, model.l_mtc)
-    subs_to = ca.vertcat(stim, l_mtc)
+    subs_from = ca.vertcat(model.stim, model.xb, model.l_mtc)
+    subs_to = ca.vertcat(stim, xb, l_mtc)
     ode, alg = ca.substitute([model.ode_expr, model.alg_expr], [subs_from], [subs_to])
     return {"x": ca.vertcat(model.n, model.gamma), "z": model.z,
             "p": ca.vertcat(model.p, model.c), "u": u, "t": t, "ode": ode, "alg": alg}

@@ -66,6 +66,7 @@ class HuxleyModel:
         self.l_mtc = ca.SX.sym("l_mtc")         # [m]
         self.v_mtc = ca.SX.sym("v_mtc")         # [m/s] (only for export: dl_MTC/dt)
         self.stim = ca.SX.sym("stim")
+        self.xb = ca.SX.sym("xb")               # 1: cross-bridges cycle; 0: blebbistatin
         self.c = ca.SX.sym("anchor")            # grid anchor, units of h
         self.p = ca.SX.sym("p", len(PARAM_NAMES))
         self.P = param_symbols(self.p)
@@ -77,11 +78,12 @@ class HuxleyModel:
         self.M0 = isometric_moment(P, grid.dxi)
 
     # -- the pieces, each once ----------------------------------------------------------
-    def rates_at(self, x):
+    def rates_at(self, x, nrm=None):
+        """(f, g) at bond lengths ``x``; ``nrm`` optionally the precomputed normals."""
         P = self.P
-        f = rates.attachment_rate(x, P["f1"], P["sigma"])
-        g = rates.detachment_rate(x, P["g1"], P["g2"], P["g3"], P["sigma"])
-        return f, g
+        if nrm is None:
+            nrm = rates.normals(x, P["sigma"])
+        return rates.rates_from_normals(x, nrm, P["f1"], P["g1"], P["g2"], P["g3"], P["sigma"])
 
     def ce_force(self, n, x):
         """F_CE = F_max Σ n_j x_j Δξ / M₀ (Eqn 10)."""
@@ -109,11 +111,16 @@ class HuxleyModel:
         fiso = elements.f_isom(l_ce, P["l_ce_opt"], P["width"])
         return q, fiso
 
-    def energetics(self, n, gamma, x):
-        """J1, J2 (detachment fluxes split at x_split), P_cb, P_act, P_tot (Eqns 11–13)."""
+    def energetics(self, n, gamma, x, g=None, w=None):
+        """J1, J2 (detachment fluxes split at x_split), P_cb, P_act, P_tot (Eqns 11–13).
+
+        ``g`` (detachment rates at x) and ``w`` (split weights) may be passed precomputed.
+        """
         P = self.P
-        _, g = self.rates_at(x)
-        w = rates.split_weight(x, P["x_split"], P["sigma"])
+        if g is None:
+            _, g = self.rates_at(x)
+        if w is None:
+            w = rates.split_weight(x, P["x_split"], P["sigma"])
         flux = g * n * self.grid.dxi
         j2 = ca.dot(w, flux)
         j1 = ca.sum1(flux) - j2
@@ -126,7 +133,7 @@ class HuxleyModel:
     def ode_expr(self):
         q, fiso = self.activation(self.gamma, self.l_ce)
         P = self.P
-        dn = self.n_rate(self.n, q, fiso, self.xj)
+        dn = self.n_rate(self.n, q * self.xb, fiso, self.xj)
         dgamma = elements.gamma_rate(self.gamma, self.stim, P["tau_act"], P["tau_deact"])
         return ca.vertcat(dn, dgamma)
 
@@ -134,20 +141,27 @@ class HuxleyModel:
     def alg_expr(self):
         return self.force_balance(self.n, self.l_ce, self.l_mtc, self.xj)
 
+    def outputs_from(self, n, gamma, l_ce, l_mtc, x, g=None, w=None) -> dict:
+        """Every reported quantity at one instant (MODEL.md §6–7), from the state.
+
+        ``g``, ``w``: detachment rates and split weights at ``x``, when already computed.
+        """
+        P = self.P
+        q, _ = self.activation(gamma, l_ce)
+        f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
+        f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
+        j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=g, w=w)
+        return dict(
+            force=f_see, f_ce=self.ce_force(n, x), f_pee=f_pee,
+            l_ce=l_ce, gamma=gamma, q=q, j1=j1, j2=j2,
+            p_cb=p_cb, p_act=p_act, p_tot=p_tot,
+            residual=self.force_balance(n, l_ce, l_mtc, x) * P["F_max"],
+            n_edge=ca.fmax(ca.fabs(n[0]), ca.fabs(n[-1])),
+        )
+
     @cached_property
     def output_expr(self) -> dict[str, ca.SX]:
-        P = self.P
-        q, fiso = self.activation(self.gamma, self.l_ce)
-        f_see = elements.see_force(self.l_mtc - self.l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
-        f_pee = elements.pee_force(self.l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
-        j1, j2, p_cb, p_act, p_tot = self.energetics(self.n, self.gamma, self.xj)
-        return dict(
-            force=f_see, f_ce=self.ce_force(self.n, self.xj), f_pee=f_pee,
-            l_ce=self.l_ce, gamma=self.gamma, q=q, j1=j1, j2=j2,
-            p_cb=p_cb, p_act=p_act, p_tot=p_tot,
-            residual=self.alg_expr * P["F_max"],
-            n_edge=ca.fmax(ca.fabs(self.n[0]), ca.fabs(self.n[-1])),
-        )
+        return self.outputs_from(self.n, self.gamma, self.l_ce, self.l_mtc, self.xj)
 
     OUTPUTS = ("force", "f_ce", "f_pee", "l_ce", "gamma", "q", "j1", "j2",
                "p_cb", "p_act", "p_tot", "residual", "n_edge")
@@ -169,10 +183,10 @@ class HuxleyModel:
         return ca.Function("rest_residual", [self.z, self.l_mtc, self.p], [r])
 
     def dae_functions(self) -> tuple[ca.Function, ca.Function]:
-        """(ode, alg) as Functions of (x, z, stim, l_mtc, anchor, p) — for the export."""
+        """(ode, alg) as Functions of (x, z, stim, xb, l_mtc, anchor, p) — for the export."""
         x = ca.vertcat(self.n, self.gamma)
-        args = [x, self.z, self.stim, self.l_mtc, self.c, self.p]
-        names = ["x", "z", "stim", "l_mtc", "anchor", "p"]
+        args = [x, self.z, self.stim, self.xb, self.l_mtc, self.c, self.p]
+        names = ["x", "z", "stim", "xb", "l_mtc", "anchor", "p"]
         return (ca.Function("ode", args, [self.ode_expr], names, ["ode"]),
                 ca.Function("alg", args, [self.alg_expr], names, ["alg"]))
 

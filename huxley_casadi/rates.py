@@ -12,24 +12,41 @@ import numpy as np
 from ._math import Phi, phi
 
 
-def attachment_rate(x, f1, sigma):
-    """Smoothed attachment rate f(x) [s⁻¹] (MODEL.md §5).
-
-    f(x) = f1 · [x (Φ(a) − Φ(b)) + σ (φ(a) − φ(b))],  a = x/σ, b = (x − 1)/σ.
-    """
+def normals(x, sigma):
+    """(Φ(a), Φ(b), φ(a), φ(b)) with a = x/σ, b = (x − 1)/σ: the pieces of both rates."""
     a = x / sigma
     b = (x - 1.0) / sigma
-    return f1 * (x * (Phi(a) - Phi(b)) + sigma * (phi(a) - phi(b)))
+    return Phi(a), Phi(b), phi(a), phi(b)
+
+
+def rates_from_normals(x, nrm, f1, g1, g2, g3, sigma):
+    """f(x), g(x) of MODEL.md §5 from precomputed ``normals(x, sigma)``.
+
+        f(x) = f1 · [x (Φ(a) − Φ(b)) + σ (φ(a) − φ(b))]
+        g(x) = g2 (1 − Φ(a)) + g1 (x Φ(a) + σ φ(a)) + g3 Φ(b)
+
+    Splitting the normals out lets an integrator that knows some of them are exactly 0 or
+    1 (far from the kinks at x = 0 and x = 1) skip their evaluation.
+    """
+    Pa, Pb, pa, pb = nrm
+    f = f1 * (x * (Pa - Pb) + sigma * (pa - pb))
+    g = g2 * (1.0 - Pa) + g1 * (x * Pa + sigma * pa) + g3 * Pb
+    return f, g
+
+
+def smoothed_rates(x, f1, g1, g2, g3, sigma):
+    """(f(x), g(x)) [s⁻¹], the smoothed rates of MODEL.md §5 sharing one set of normals."""
+    return rates_from_normals(x, normals(x, sigma), f1, g1, g2, g3, sigma)
+
+
+def attachment_rate(x, f1, sigma):
+    """Smoothed attachment rate f(x) [s⁻¹] (MODEL.md §5)."""
+    return rates_from_normals(x, normals(x, sigma), f1, 0.0, 0.0, 0.0, sigma)[0]
 
 
 def detachment_rate(x, g1, g2, g3, sigma):
-    """Smoothed detachment rate g(x) [s⁻¹] (MODEL.md §5).
-
-    g(x) = g2 (1 − Φ(a)) + g1 (x Φ(a) + σ φ(a)) + g3 Φ(b).
-    """
-    a = x / sigma
-    b = (x - 1.0) / sigma
-    return g2 * (1.0 - Phi(a)) + g1 * (x * Phi(a) + sigma * phi(a)) + g3 * Phi(b)
+    """Smoothed detachment rate g(x) [s⁻¹] (MODEL.md §5)."""
+    return rates_from_normals(x, normals(x, sigma), 0.0, g1, g2, g3, sigma)[1]
 
 
 def attachment_rate_pw(x, f1):

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from . import elements
+from .errors import SolverFailure
 from .collocation import RadauStepper
 from .grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
 from .idas import make_integrator
@@ -39,7 +40,7 @@ RESIDUAL_TOL = 1e-8
 EDGE_TOL = 1e-5
 
 
-class SimulationError(RuntimeError):
+class SimulationError(SolverFailure):
     """An integrator or Newton solve failed; the message names the trial and the status."""
 
 
@@ -77,10 +78,11 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
     return HuxleyModel(BondGrid(dxi=dxi, x_lo=0.0, x_hi=(n_points - 1) * dxi))
 
 
-@lru_cache(maxsize=8)
-def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int) -> RadauStepper:
+@lru_cache(maxsize=16)
+def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
+             outputs: str = "all") -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
-    return RadauStepper(model, max_shift=max_shift)
+    return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs)
 
 
 @lru_cache(maxsize=64)
@@ -113,6 +115,8 @@ class Simulator:
         "collocation" the moving window, for "idas" the region kept covered by the fixed
         grid over the trial's CE excursion (sized from ``params_for_grid``).
     max_shift : collocation: largest re-anchoring per step, in cells.
+    newton : collocation: "unrolled" (fast, pruned; falls back to "rootfinder" for a run
+        whose Newton residual or window lag is out of bounds) or "rootfinder" (robust).
     idas_options : extra options for CasADi's IDAS.
     params_for_grid : IDAS only: the parameters whose CE excursion the fixed grid covers
         (default: those of the first run).
@@ -121,7 +125,7 @@ class Simulator:
     def __init__(self, trial: Trial, method: str = "collocation", *, dxi: float = DEFAULT_DXI,
                  x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 6,
                  idas_options: dict | None = None, pulse_width: float | None = None,
-                 params_for_grid: Parameters | None = None):
+                 params_for_grid: Parameters | None = None, newton: str = "unrolled"):
         if method not in METHODS:
             raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
         if not isinstance(trial, Trial):
@@ -131,6 +135,7 @@ class Simulator:
         self.dxi, self.x_lo, self.x_hi = float(dxi), float(x_lo), float(x_hi)
         BondGrid(self.dxi, self.x_lo, self.x_hi)  # validates
         self.max_shift = int(max_shift)
+        self.newton = newton
         self.idas_options = dict(idas_options or {})
         self.pulse_width = pulse_width if pulse_width is not None else Parameters().pulse_width
         self.grid, self.sample_index = trial.time_grid(self.pulse_width)
@@ -140,12 +145,12 @@ class Simulator:
         self.build_time = 0.0
         t0 = time.perf_counter()
         if method == "collocation":
-            n_points = BondGrid(self.dxi, self.x_lo, self.x_hi).n_points
-            self.stepper = _stepper(n_points, self.dxi, self.x_lo, self.max_shift)
+            self._n_window = BondGrid(self.dxi, self.x_lo, self.x_hi).n_points
+            self.stepper = self._get_stepper(self.newton)
             self.model = self.stepper.model
             self.traj = _trajectory(self.stepper, self.grid.size - 1)
             Ustep = self.U.copy()
-            Ustep[1] = np.diff(self.grid)   # (stim, dt, a0..a3)
+            Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
             self.Ustep = Ustep
         elif params_for_grid is not None:
             self._build_idas(params_for_grid)
@@ -181,12 +186,7 @@ class Simulator:
         p = params.to_vector()
         stats: dict = {}
         if self.method == "collocation":
-            X0 = self.stepper.initial_state(z0, g0, params)
-            _, Y = self.traj(X0, self.Ustep, p)
-            Y = np.asarray(Y)
-            y0 = np.asarray(self.model.output_function(
-                np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[2, 0], X0[-1], p)).ravel()
-            Y = np.column_stack([y0, Y])
+            Y, stats = self._run_collocation(params, z0, g0, p)
         else:
             if self._idas is None:
                 t_b = time.perf_counter()
@@ -202,7 +202,7 @@ class Simulator:
                 raise SimulationError(f"trial {self.trial.name!r}: IDAS failed: {_first_line(e)}") from None
             xf = np.column_stack([x0, np.asarray(res["xf"])])
             zf = np.concatenate([[z0], np.asarray(res["zf"]).ravel()])
-            lm = np.concatenate([self.U[2], [float(self.trial.length_spline(self.grid[-1]))]])
+            lm = np.concatenate([self.U[3], [float(self.trial.length_spline(self.grid[-1]))]])
             outf = self.model.output_function.map(xf.shape[1])
             Y = np.asarray(outf(xf, zf, lm, c, p))
             st = self._idas.stats()
@@ -228,6 +228,37 @@ class Simulator:
                           f"the edge of the bond-length grid; widen x_lo/x_hi", RuntimeWarning,
                           stacklevel=3)
 
+    def _get_stepper(self, newton: str) -> RadauStepper:
+        return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton)
+
+    def _run_collocation(self, params, z0, g0, p):
+        """Fast stepper first; the robust one where the fast one's checks fail."""
+        stepper, traj = self.stepper, self.traj
+        stats: dict = {"newton": stepper.newton}
+        for attempt in range(2):
+            X0 = stepper.initial_state(z0, g0, params)
+            if stepper.accepts(params):
+                _, Y = traj(X0, self.Ustep, p)
+                Y = np.asarray(Y)
+                names = stepper.output_names
+                lag = Y[names.index("lag")]
+                nres = Y[names.index("newton_res")]
+                ok = (stepper.newton == "rootfinder"
+                      or (np.all(lag <= stepper.band) and np.all(nres <= RESIDUAL_TOL)))
+                if ok:
+                    break
+                stats["fallback"] = (f"max lag {lag.max():.3g} h (band {stepper.band}), "
+                                     f"max Newton residual {nres.max():.3g}")
+            else:
+                stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
+            stepper = self._get_stepper("rootfinder")
+            traj = _trajectory(stepper, self.grid.size - 1)
+            stats["newton"] = "rootfinder"
+        y0 = np.asarray(self.model.output_function(
+            np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[-1], p)).ravel()
+        Y = np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]])
+        return Y, stats
+
     # -- symbolic use (sensitivities, identification) -------------------------------------
     def symbolic_outputs(self, p: ca.MX, params: Parameters) -> ca.MX:
         """Outputs on the sample times as an MX expression of the parameter vector ``p``.
@@ -246,7 +277,7 @@ class Simulator:
             c0 = k * z0 * l_opt - mdl.grid.x_lo
             X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0)
             _, Y = self.traj(X0, self.Ustep, p)
-            y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[2, 0], c0, p)
+            y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[3, 0], c0, p)
             Y = ca.horzcat(y0, Y)
         else:
             if self._idas is None:
@@ -258,7 +289,7 @@ class Simulator:
             res = self._idas(x0=x0, z0=z0, p=ca.vertcat(p, c), u=self.U)
             xf = ca.horzcat(x0, res["xf"])
             zf = ca.horzcat(z0, res["zf"])
-            lm = np.concatenate([self.U[2], [float(self.trial.length_spline(self.grid[-1]))]])
+            lm = np.concatenate([self.U[3], [float(self.trial.length_spline(self.grid[-1]))]])
             Y = mdl.output_function.map(self.grid.size)(xf, zf, lm.reshape(1, -1), c, p)
         return Y[:, self.sample_index.tolist()]
 
@@ -268,7 +299,7 @@ class Simulator:
         zsym = ca.MX.sym("zr")
         psym = ca.MX.sym("pr", p.numel())
         G = ca.Function("rest_G", [zsym, psym],
-                        [self.model.rest_residual(zsym, float(self.U[2, 0]), psym)])
+                        [self.model.rest_residual(zsym, float(self.U[3, 0]), psym)])
         rf = ca.rootfinder("rest_newton", "newton", G, {"abstol": 1e-14, "max_iter": 50})
         return rf(z0, p)
 

@@ -37,6 +37,8 @@ class Trial:
     name : the trial's name, used in every message.
     kind : one of :data:`KINDS`.
     meta : condition attributes (amplitude, frequency, phase, …), free form.
+    blebbistatin : cross-bridges cannot cycle (MODEL.md §7): no cross-bridge force and
+        J1 = J2 = 0, while activation follows the stimulus as before.
     smooth_length : interpolate ``l_mtc`` with a smoothing spline (GCV) instead of an
         interpolating one. Use it for measured, quantised lengths: an interpolating spline
         through 12-bit steps has a jagged velocity, and Huxley forces follow the velocity.
@@ -49,6 +51,7 @@ class Trial:
     name: str = "trial"
     kind: str = "unknown"
     meta: Mapping[str, Any] = field(default_factory=dict)
+    blebbistatin: bool = False
     smooth_length: bool = False
 
     def __post_init__(self):
@@ -147,8 +150,9 @@ class Trial:
     def interval_inputs(self, grid: np.ndarray, pulse_width: float) -> np.ndarray:
         """Per interval [grid_k, grid_k+1): stim and the local cubic of l_MTC.
 
-        Row layout: (stim, t_k, a0, a1, a2, a3) with l_MTC(t) = Σ a_i (t − t_k)^i — exact
-        for the spline because every sample time (knot) is a grid point.
+        Row layout: (stim, xb, t_k, a0, a1, a2, a3) with l_MTC(t) = Σ a_i (t − t_k)^i —
+        exact for the spline because every sample time (knot) is a grid point; xb is 0 for
+        a blebbistatin trial, else 1.
         """
         s = self.length_spline
         tk = grid[:-1]
@@ -158,4 +162,5 @@ class Trial:
         a2 = s(tk, 2) / 2.0
         a3 = s(mid, 3) / 6.0
         stim = self.stim_at(tk, pulse_width)
-        return np.vstack([stim, tk, a0, a1, a2, a3])
+        xb = np.full_like(tk, 0.0 if self.blebbistatin else 1.0)
+        return np.vstack([stim, xb, tk, a0, a1, a2, a3])
