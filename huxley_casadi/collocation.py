@@ -237,26 +237,35 @@ class RadauStepper:
                            ca.fmax(ca.fabs(n_new[0]), ca.fabs(n_new[-1])))
         return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res)))
 
-    @cached_property
-    def step(self) -> ca.Function:
-        """(X, U, p) → (X⁺, y⁺): one interval; y⁺ the outputs at its end."""
+    def _newton_unrolled(self, X, U, pre, res_s, Zs):
+        """Z after ``iterations`` Newton steps from the predictor (SX, unrolled)."""
+        p = self.model.p
+        GJ = ca.Function("GJ", [Zs, X, U, p], [res_s, ca.jacobian(res_s, Zs)])
+        Z = pre["Z0"]
+        for _ in range(self.iterations):
+            G, J = GJ(Z, X, U, p)
+            det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+            Z = Z - ca.vertcat(J[1, 1] * G[0] - J[0, 1] * G[1],
+                               J[0, 0] * G[1] - J[1, 0] * G[0]) / det
+        return Z
+
+    def _symbols(self):
         mdl = self.model
         X = ca.SX.sym("X", self.n_state)
         U = ca.SX.sym("U", len(U_NAMES))
-        p = mdl.p
         pre = self._pre(X, U)
         Zs = ca.SX.sym("Zs", 2)
         res_s = self._stages(Zs, pre["n"], pre["qs"], pre["lm"], pre["c"], pre["dt"],
                              mdl.P, pre["k"])[0]
+        return X, U, mdl.p, pre, Zs, res_s
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """(X, U, p) → (X⁺, y⁺): one interval; y⁺ the outputs at its end."""
+        X, U, p, pre, Zs, res_s = self._symbols()
         names = (["X", "U", "p"], ["Xf", "y"])
         if self.newton == "unrolled":
-            GJ = ca.Function("GJ", [Zs, X, U, p], [res_s, ca.jacobian(res_s, Zs)])
-            Z = pre["Z0"]
-            for _ in range(self.iterations):
-                G, J = GJ(Z, X, U, p)
-                det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
-                Z = Z - ca.vertcat(J[1, 1] * G[0] - J[0, 1] * G[1],
-                                   J[0, 0] * G[1] - J[1, 0] * G[0]) / det
+            Z = self._newton_unrolled(X, U, pre, res_s, Zs)
             X_new, y = self._post(Z, pre)
             return ca.Function("radau_step", [X, U, p], [X_new, y], *names, {"cse": True})
         # robust: CasADi rootfinder on the SX residual, SX post-step
@@ -267,10 +276,51 @@ class RadauStepper:
         Zp = ca.SX.sym("Zp", 2)
         post = ca.Function("post", [Zp, X, U, p], list(self._post(Zp, pre)))
         z0f = ca.Function("Z0", [X, U, p], [pre["Z0"]])
-        Xm, Um, pm = ca.MX.sym("X", X.sparsity()), ca.MX.sym("U", U.sparsity()), ca.MX.sym("p", p.sparsity())
+        Xm, Um, pm = (ca.MX.sym("X", X.sparsity()), ca.MX.sym("U", U.sparsity()),
+                      ca.MX.sym("p", p.sparsity()))
         Zm = rf(z0f(Xm, Um, pm), ca.vertcat(Xm, Um, pm))
         X_new, y = post(Zm, Xm, Um, pm)
         return ca.Function("radau_step", [Xm, Um, pm], [X_new, y], *names)
+
+    def sensitivity_step(self, theta: tuple[str, ...]) -> ca.Function:
+        """Step with forward sensitivities w.r.t. the parameters named in ``theta``.
+
+        (XS, U, p) → (XS⁺, [y⁺; d force⁺/dθ]) with XS = [X; vec(S)], S = dX/dθ
+        (n_state × nθ). Sensitivities follow the implicit function theorem at the
+        converged stage lengths Z*: dZ = −G_Z⁻¹ (G_X S + G_θ), then the post-step is
+        differentiated — no derivative is taken through the Newton iterations, so the
+        cost is that of first derivatives of one residual and one post-step evaluation.
+        """
+        if self.newton != "unrolled":
+            raise ValueError("sensitivity_step is built on the unrolled stepper")
+        mdl = self.model
+        names = mdl.param_names
+        idx = [names.index(t) for t in theta]
+        X, U, p, pre, Zs, res_s = self._symbols()
+        nth = len(idx)
+        S = ca.SX.sym("S", self.n_state, nth)
+        Dp = ca.DM.zeros(p.numel(), nth)
+        for j, i in enumerate(idx):
+            Dp[i, j] = 1.0
+        G_Z = ca.jacobian(res_s, Zs)
+        dG = ca.jtimes(res_s, ca.vertcat(X, p), ca.vertcat(S, Dp))
+        det = G_Z[0, 0] * G_Z[1, 1] - G_Z[0, 1] * G_Z[1, 0]
+        inv = ca.horzcat(ca.vertcat(G_Z[1, 1], -G_Z[1, 0]),
+                         ca.vertcat(-G_Z[0, 1], G_Z[0, 0])) / det
+        dZ = -ca.mtimes(inv, dG)
+        X_new, y = self._post(Zs, pre)
+        seeds = ca.vertcat(dZ, S, Dp)
+        wrt = ca.vertcat(Zs, X, p)
+        dX_new = ca.jtimes(X_new, wrt, seeds)
+        dforce = ca.jtimes(y[0], wrt, seeds)
+        body = ca.Function("sens_body", [Zs, X, S, U, p],
+                           [X_new, ca.vec(dX_new), y, dforce.T])
+        Zstar = self._newton_unrolled(X, U, pre, res_s, Zs)
+        out = body(Zstar, X, S, U, p)
+        XS = ca.vertcat(X, ca.vec(S))
+        return ca.Function("radau_sens_step", [XS, U, p],
+                           [ca.vertcat(out[0], out[1]), ca.vertcat(out[2], out[3])],
+                           ["XS", "U", "p"], ["XSf", "y"], {"cse": True})
 
     def trajectory(self, n_steps: int) -> ca.Function:
         """(X0, U[7 × n_steps], p) → (X[:, n_steps], y[:, n_steps]) by ``mapaccum``."""

@@ -77,6 +77,10 @@ class HuxleyModel:
         self.xj = ca.DM(grid.offsets) + self.x_per_m * self.l_ce - self.c
         self.M0 = isometric_moment(P, grid.dxi)
 
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return PARAM_NAMES
+
     # -- the pieces, each once ----------------------------------------------------------
     def rates_at(self, x, nrm=None):
         """(f, g) at bond lengths ``x``; ``nrm`` optionally the precomputed normals."""

@@ -29,8 +29,9 @@ from .errors import SolverFailure
 from .collocation import RadauStepper
 from .grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
 from .idas import make_integrator
+from .jit import compiled
 from .model import HuxleyModel, rest_state
-from .parameters import Parameters
+from .parameters import DYNAMIC, Parameters
 from .trial import Trial
 
 METHODS = ("collocation", "idas")
@@ -85,9 +86,25 @@ def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str
     return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs)
 
 
+@lru_cache(maxsize=32)
+def _compiled_step(stepper: RadauStepper, jit: bool) -> ca.Function:
+    return compiled(stepper.step) if jit and stepper.newton == "unrolled" else stepper.step
+
+
+@lru_cache(maxsize=32)
+def _compiled_sens_step(stepper: RadauStepper, theta: tuple, jit: bool) -> ca.Function:
+    f = stepper.sensitivity_step(theta)
+    return compiled(f) if jit else f
+
+
+@lru_cache(maxsize=128)
+def _trajectory(stepper: RadauStepper, n_steps: int, jit: bool = True) -> ca.Function:
+    return _compiled_step(stepper, jit).mapaccum("radau_traj", n_steps, [0], [0])
+
+
 @lru_cache(maxsize=64)
-def _trajectory(stepper: RadauStepper, n_steps: int) -> ca.Function:
-    return stepper.trajectory(n_steps)
+def _sens_trajectory(stepper: RadauStepper, theta: tuple, n_steps: int, jit: bool = True):
+    return _compiled_sens_step(stepper, theta, jit).mapaccum("radau_sens", n_steps, [0], [0])
 
 
 def ce_length_bounds(params: Parameters, trial: Trial, force_bound: float = 2.0) -> tuple[float, float]:
@@ -117,6 +134,7 @@ class Simulator:
     max_shift : collocation: largest re-anchoring per step, in cells.
     newton : collocation: "unrolled" (fast, pruned; falls back to "rootfinder" for a run
         whose Newton residual or window lag is out of bounds) or "rootfinder" (robust).
+    jit : collocation: compile the step with the C compiler (cached on disk, see jit.py).
     idas_options : extra options for CasADi's IDAS.
     params_for_grid : IDAS only: the parameters whose CE excursion the fixed grid covers
         (default: those of the first run).
@@ -125,7 +143,8 @@ class Simulator:
     def __init__(self, trial: Trial, method: str = "collocation", *, dxi: float = DEFAULT_DXI,
                  x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 6,
                  idas_options: dict | None = None, pulse_width: float | None = None,
-                 params_for_grid: Parameters | None = None, newton: str = "unrolled"):
+                 params_for_grid: Parameters | None = None, newton: str = "unrolled",
+                 jit: bool = True):
         if method not in METHODS:
             raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
         if not isinstance(trial, Trial):
@@ -136,6 +155,7 @@ class Simulator:
         BondGrid(self.dxi, self.x_lo, self.x_hi)  # validates
         self.max_shift = int(max_shift)
         self.newton = newton
+        self.jit = bool(jit)
         self.idas_options = dict(idas_options or {})
         self.pulse_width = pulse_width if pulse_width is not None else Parameters().pulse_width
         self.grid, self.sample_index = trial.time_grid(self.pulse_width)
@@ -148,7 +168,7 @@ class Simulator:
             self._n_window = BondGrid(self.dxi, self.x_lo, self.x_hi).n_points
             self.stepper = self._get_stepper(self.newton)
             self.model = self.stepper.model
-            self.traj = _trajectory(self.stepper, self.grid.size - 1)
+            self.traj = _trajectory(self.stepper, self.grid.size - 1, self.jit)
             Ustep = self.U.copy()
             Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
             self.Ustep = Ustep
@@ -252,7 +272,7 @@ class Simulator:
             else:
                 stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
             stepper = self._get_stepper("rootfinder")
-            traj = _trajectory(stepper, self.grid.size - 1)
+            traj = _trajectory(stepper, self.grid.size - 1, False)
             stats["newton"] = "rootfinder"
         y0 = np.asarray(self.model.output_function(
             np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[-1], p)).ravel()
@@ -303,22 +323,100 @@ class Simulator:
         rf = ca.rootfinder("rest_newton", "newton", G, {"abstol": 1e-14, "max_iter": 50})
         return rf(z0, p)
 
-    def sensitivities(self, params: Parameters, names=("f1", "g2", "g3", "tau_act",
-                                                        "tau_deact", "kappa")):
-        """(force [N] on the samples, d force / d θ for θ in ``names``: n_samples × n)."""
+    def sensitivities(self, params: Parameters, names=DYNAMIC):
+        """Force on the samples [N] and its forward sensitivities d force / d θ
+        (n_samples × len(names)) for the parameters named in ``names``.
+
+        Collocation: the compiled implicit-function sensitivity step
+        (RadauStepper.sensitivity_step). IDAS: CasADi's forward sensitivities of the
+        integrator (the Jacobian of the symbolic outputs).
+        """
+        names = tuple(names)
+        unknown = set(names) - set(Parameters.NAMES)
+        if unknown:
+            raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
+        self._check_params(params)
+        if self.method == "collocation":
+            return self._collocation_sensitivities(params, names)
         idx = [Parameters.NAMES.index(n) for n in names]
         theta = ca.MX.sym("theta", len(idx))
         pnum = params.to_vector()
         p = ca.vertcat(*[theta[idx.index(i)] if i in idx else pnum[i]
                          for i in range(len(pnum))])
-        Y = self.symbolic_outputs(p, params)
-        force = Y[HuxleyModel.OUTPUTS.index("force"), :].T
-        key = tuple(names)
-        if getattr(self, "_sens_key", None) != key:
+        if getattr(self, "_sens_key", None) != names:
+            Y = self.symbolic_outputs(p, params)
+            force = Y[HuxleyModel.OUTPUTS.index("force"), :].T
             self._sens_fun = ca.Function("sens", [theta], [force, ca.jacobian(force, theta)])
-            self._sens_key = key
-        f, J = self._sens_fun(pnum[idx])
+            self._sens_key = names
+        try:
+            f, J = self._sens_fun(pnum[idx])
+        except RuntimeError as e:
+            raise SimulationError(f"trial {self.trial.name!r}: IDAS sensitivities failed: "
+                                  f"{_first_line(e)}") from None
         return np.asarray(f).ravel(), np.asarray(J)
+
+    def _collocation_sensitivities(self, params: Parameters, names: tuple):
+        stepper = self.stepper
+        if stepper.newton != "unrolled" or not stepper.accepts(params):
+            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
+                                  f"the unrolled stepper (default sigma and x_split)")
+        z0, g0 = self.initial_state(params)
+        X0 = stepper.initial_state(z0, g0, params)
+        S0 = self._initial_sensitivity(params, z0, names)
+        traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)
+        _, Y = traj(np.concatenate([X0, S0.ravel(order="F")]), self.Ustep, params.to_vector())
+        Y = np.asarray(Y)
+        onames = stepper.output_names
+        nres = Y[onames.index("newton_res")]
+        lag = Y[onames.index("lag")]
+        if np.any(nres > RESIDUAL_TOL) or np.any(lag > stepper.band):
+            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities: Newton "
+                                  f"residual {nres.max():.3g} or window lag {lag.max():.3g} h out "
+                                  f"of bounds")
+        force = np.concatenate([[self._force0(params, z0, g0, X0)], Y[0]])
+        dforce = np.vstack([self._dforce0(params, z0, S0), Y[len(onames):].T])
+        return force[self.sample_index], dforce[self.sample_index]
+
+    def _force0(self, params, z0, g0, X0):
+        y0 = self.model.output_function(np.concatenate([X0[: self.model.N], [g0]]), z0,
+                                        self.U[3, 0], X0[-1], params.to_vector())
+        return float(y0[HuxleyModel.OUTPUTS.index("force")])
+
+    def _dforce0(self, params, z0, S0):
+        """d F_SEE(t0)/dθ at rest: F_SEE depends on p and on z0 only (n = 0)."""
+        names = self.model.param_names
+        zs, ps = ca.SX.sym("z"), ca.SX.sym("p", len(names))
+        P = dict(zip(names, ca.vertsplit(ps)))
+        f = elements.see_force(float(self.U[3, 0]) - zs * P["l_ce_opt"], P["F_max"],
+                               P["l_see_slack"], P["eps_see"])
+        J = ca.Function("df0", [zs, ps], [ca.jacobian(f, ca.vertcat(zs, ps))])(z0, params.to_vector())
+        J = np.asarray(J).ravel()
+        dz = S0[-2]
+        idx = [names.index(n) for n in self._theta_names]
+        return J[0] * dz + J[1:][idx]
+
+    def _initial_sensitivity(self, params: Parameters, z0: float, names: tuple) -> np.ndarray:
+        """dX0/dθ: n = 0, γ = γ_rest, l̃_CE from the passive balance, c from l̃_CE."""
+        self._theta_names = names
+        mdl = self.model
+        N = mdl.N
+        pn = mdl.param_names
+        idx = [pn.index(n) for n in names]
+        zs, ps = ca.SX.sym("z"), ca.SX.sym("p", len(pn))
+        R = mdl.rest_residual(zs, float(self.U[3, 0]), ps)
+        Jf = ca.Function("dR", [zs, ps], [ca.jacobian(R, zs), ca.jacobian(R, ps)])
+        Rz, Rp = (np.asarray(v) for v in Jf(z0, params.to_vector()))
+        dz = -Rp.ravel()[idx] / Rz.item()
+        S0 = np.zeros((N + 3, len(names)))
+        S0[N] = [1.0 if n == "gamma_rest" else 0.0 for n in names]
+        S0[N + 1] = dz
+        # c0 = (s_opt / 2h) z0 − x_lo
+        P = dict(zip(pn, ca.vertsplit(ps)))
+        c0 = P["s_opt"] / (2 * P["h"]) * zs
+        Jc = ca.Function("dc", [zs, ps], [ca.jacobian(c0, zs), ca.jacobian(c0, ps)])
+        cz, cp = (np.asarray(v) for v in Jc(z0, params.to_vector()))
+        S0[N + 2] = cz.item() * dz + cp.ravel()[idx]
+        return S0
 
 
 def _first_line(e: Exception) -> str:
