@@ -74,7 +74,7 @@ class RadauStepper:
         fitting).
     """
 
-    def __init__(self, model: HuxleyModel, max_shift: int = 6, *, newton: str = "unrolled",
+    def __init__(self, model: HuxleyModel, max_shift: int = 63, *, newton: str = "unrolled",
                  iterations: int = 3, band: float = 0.3, sigma: float = 0.05,
                  x_split: float = 0.8, outputs: str = "all", abstol: float = 1e-12,
                  max_iter: int = 30):
@@ -178,20 +178,29 @@ class RadauStepper:
         return res, N2, xs[1], gs[1]
 
     def _shift(self, n, m):
-        """Point j takes the value of point j − m (|m| ≤ max_shift); entering points get 0."""
-        N = self.N
-        out = 0
-        for s in range(-self.max_shift, self.max_shift + 1):
-            if s > 0:
-                sh = ca.vertcat(ca.DM.zeros(s), n[: N - s])
-            elif s < 0:
-                sh = ca.vertcat(n[-s:], ca.DM.zeros(-s))
-            else:
-                sh = n
-            out = out + ca.if_else(m == s, sh, 0)
-        return out
+        """Point j takes the value of point j − m (|m| ≤ max_shift); entering points get 0.
 
-    # -- the step -----------------------------------------------------------------------
+        A barrel shifter: one conditional shift by 2^b per bit of |m|, in each direction,
+        so the cost grows with log2(max_shift), not with max_shift.
+        """
+        N = self.N
+        bits = max(1, int(np.ceil(np.log2(self.max_shift + 1))))
+        am = ca.fabs(m)
+        up, down = n, n
+        rest = am
+        for b in reversed(range(bits)):
+            s = 2 ** b
+            on = rest >= s
+            rest = rest - ca.if_else(on, s, 0)
+            if s < N:
+                sh_up = ca.vertcat(ca.DM.zeros(s), up[: N - s])
+                sh_dn = ca.vertcat(down[s:], ca.DM.zeros(s))
+            else:
+                sh_up = sh_dn = ca.DM.zeros(N)
+            up = ca.if_else(on, sh_up, up)
+            down = ca.if_else(on, sh_dn, down)
+        return ca.if_else(m >= 0, up, down)
+
     def _pre(self, X, U):
         """Re-anchoring, γ and q at the stages, l_MTC at the stages, predictor (SX)."""
         mdl = self.model

@@ -35,6 +35,9 @@ DEFAULT_OPTIONS = {
     "max_num_steps": 200000,
     "calc_ic": False,             # consistent initial values are computed by us (#3481)
     "max_order": 5,
+    # IDAS's default Newton test (0.33) leaves force-balance residuals ~1e-7 F_max; 0.01
+    # brings them below 1e-9 F_max for ~10 % more residual evaluations (measured)
+    "nonlin_conv_coeff": 0.01,
 }
 
 

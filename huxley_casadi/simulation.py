@@ -39,6 +39,15 @@ METHODS = ("collocation", "idas")
 RESIDUAL_TOL = 1e-8
 #: attached fraction above this at a window edge means the window was too narrow
 EDGE_TOL = 1e-5
+#: a collocation step may move the material points at most this far [h]; farther and the
+#: step is subdivided (the rates vary on the scale σ = 0.05; an unloaded CE behind a slack
+#: SEE shortens at ~50 l_CE,opt/s, i.e. ~3 h per 0.5-ms sample)
+MAX_DRIFT = 0.2
+#: a Newton residual (× F_max) above this is divergence, cured by shorter steps; below it
+#: the next stepper tier (more iterations) is tried
+DIVERGED = 1e-5
+MAX_PASSES = 8
+MAX_SUBSTEPS = 512
 
 
 class SimulationError(SolverFailure):
@@ -81,9 +90,10 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
 
 @lru_cache(maxsize=16)
 def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
-             outputs: str = "all") -> RadauStepper:
+             outputs: str = "all", iterations: int = 4) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
-    return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs)
+    return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs,
+                        iterations=iterations)
 
 
 @lru_cache(maxsize=32)
@@ -141,7 +151,7 @@ class Simulator:
     """
 
     def __init__(self, trial: Trial, method: str = "collocation", *, dxi: float = DEFAULT_DXI,
-                 x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 6,
+                 x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 63,
                  idas_options: dict | None = None, pulse_width: float | None = None,
                  params_for_grid: Parameters | None = None, newton: str = "unrolled",
                  jit: bool = True):
@@ -158,8 +168,10 @@ class Simulator:
         self.jit = bool(jit)
         self.idas_options = dict(idas_options or {})
         self.pulse_width = pulse_width if pulse_width is not None else Parameters().pulse_width
-        self.grid, self.sample_index = trial.time_grid(self.pulse_width)
+        self.base_grid, self.base_index = trial.time_grid(self.pulse_width)
+        self.grid, self.sample_index = self.base_grid, self.base_index
         self.U = trial.interval_inputs(self.grid, self.pulse_width)
+        self.substeps = np.ones(self.base_grid.size - 1, dtype=int)
         self._idas = None
         self._idas_grid = None
         self.build_time = 0.0
@@ -168,10 +180,7 @@ class Simulator:
             self._n_window = BondGrid(self.dxi, self.x_lo, self.x_hi).n_points
             self.stepper = self._get_stepper(self.newton)
             self.model = self.stepper.model
-            self.traj = _trajectory(self.stepper, self.grid.size - 1, self.jit)
-            Ustep = self.U.copy()
-            Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
-            self.Ustep = Ustep
+            self._set_substeps(self.substeps)
         elif params_for_grid is not None:
             self._build_idas(params_for_grid)
         self.build_time = time.perf_counter() - t0
@@ -248,32 +257,84 @@ class Simulator:
                           f"the edge of the bond-length grid; widen x_lo/x_hi", RuntimeWarning,
                           stacklevel=3)
 
-    def _get_stepper(self, newton: str) -> RadauStepper:
-        return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton)
+    def _get_stepper(self, newton: str, iterations: int = 4) -> RadauStepper:
+        return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton,
+                        "all", iterations)
+
+    def _tiers(self):
+        """Steppers tried in turn: fast (4 Newton iterations), fast with 8 (for the slow
+        convergence across the kink of the one-sided SEE at its slack length), robust."""
+        if self.stepper.newton == "rootfinder":
+            return [self.stepper]
+        return [self.stepper, self._get_stepper("unrolled", 8), self._get_stepper("rootfinder")]
+
+    def _set_substeps(self, substeps: np.ndarray):
+        """Integrate base interval i in ``substeps[i]`` equal steps (outputs unchanged)."""
+        self.substeps = np.asarray(substeps, dtype=int)
+        g = self.base_grid
+        pieces = [np.linspace(g[i], g[i + 1], m + 1)[:-1] for i, m in enumerate(self.substeps)]
+        self.grid = np.concatenate(pieces + [g[-1:]])
+        starts = np.concatenate([[0], np.cumsum(self.substeps)])
+        self.sample_index = starts[self.base_index]
+        self.U = self.trial.interval_inputs(self.grid, self.pulse_width)
+        Ustep = self.U.copy()
+        Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
+        self.Ustep = Ustep
+        self.traj = _trajectory(self.stepper, self.grid.size - 1, self.jit)
+
+    def _refinement(self, X: np.ndarray, Y: np.ndarray, z0: float, stepper, params) -> np.ndarray | None:
+        """New substeps where a step moved the material points farther than
+        :data:`MAX_DRIFT` (the rates are not resolved), Newton did not converge or the
+        window lagged; None when every step is fine."""
+        names = stepper.output_names
+        N = self.model.N
+        z = np.concatenate([[z0], X[N + 1]])
+        drift = np.abs(np.diff(z)) * params.s_opt / (2 * params.h)      # units of h
+        nres = Y[names.index("newton_res")]
+        lag = Y[names.index("lag")]
+        # a diverged Newton (not one converging slowly at a kink) or a lagging window: the
+        # step was too long for the motion
+        failed = ~(nres <= DIVERGED) | ~(lag <= stepper.band)
+        bad = failed | (drift > MAX_DRIFT)
+        if not bad.any():
+            return None
+        if failed.any():   # after a failure the states are garbage: refine up to it only
+            first = int(np.argmax(failed))
+            bad[first + 40:] = False
+        factor = np.where(failed, 4, np.ceil(np.nan_to_num(drift / MAX_DRIFT, nan=4.0, posinf=4.0)))
+        factor = np.where(bad, np.maximum(factor, 2), 1)
+        base_of = np.repeat(np.arange(self.substeps.size), self.substeps)
+        need = np.ones(self.substeps.size)
+        np.maximum.at(need, base_of, factor)
+        new = np.minimum(self.substeps * need.astype(int), MAX_SUBSTEPS)
+        return None if np.array_equal(new, self.substeps) else new
 
     def _run_collocation(self, params, z0, g0, p):
-        """Fast stepper first; the robust one where the fast one's checks fail."""
-        stepper, traj = self.stepper, self.traj
-        stats: dict = {"newton": stepper.newton}
-        for attempt in range(2):
-            X0 = stepper.initial_state(z0, g0, params)
-            if stepper.accepts(params):
-                _, Y = traj(X0, self.Ustep, p)
-                Y = np.asarray(Y)
-                names = stepper.output_names
-                lag = Y[names.index("lag")]
-                nres = Y[names.index("newton_res")]
-                ok = (stepper.newton == "rootfinder"
-                      or (np.all(lag <= stepper.band) and np.all(nres <= RESIDUAL_TOL)))
-                if ok:
-                    break
-                stats["fallback"] = (f"max lag {lag.max():.3g} h (band {stepper.band}), "
-                                     f"max Newton residual {nres.max():.3g}")
-            else:
+        """Fast stepper with adaptive substeps; the robust stepper if that fails."""
+        stats: dict = {"newton": self.stepper.newton}
+        X0 = self.stepper.initial_state(z0, g0, params)
+        for stepper in self._tiers():
+            if not stepper.accepts(params):
                 stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
-            stepper = self._get_stepper("rootfinder")
-            traj = _trajectory(stepper, self.grid.size - 1, False)
-            stats["newton"] = "rootfinder"
+                continue
+            for attempt in range(MAX_PASSES + 1):
+                traj = (self.traj if stepper is self.stepper else
+                        _trajectory(stepper, self.grid.size - 1, stepper.newton == "unrolled"))
+                X, Y = (np.asarray(v) for v in traj(X0, self.Ustep, p))
+                new = (self._refinement(X, Y, z0, stepper, params) if attempt < MAX_PASSES
+                       else None)
+                if new is None:
+                    break
+                self._set_substeps(new)
+            names = stepper.output_names
+            nres = Y[names.index("newton_res")]
+            if np.all(nres <= RESIDUAL_TOL) and np.all(Y[names.index("lag")] <= stepper.band):
+                stats["newton"] = stepper.newton
+                stats["iterations"] = stepper.iterations
+                break
+            stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
+                                 f"{int(self.substeps.sum())} steps")
+        stats["steps"] = int(self.grid.size - 1)
         y0 = np.asarray(self.model.output_function(
             np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[-1], p)).ravel()
         Y = np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]])
@@ -308,10 +369,23 @@ class Simulator:
             x0 = ca.vertcat(ca.MX.zeros(mdl.N), g0)
             res = self._idas(x0=x0, z0=z0, p=ca.vertcat(p, c), u=self.U)
             xf = ca.horzcat(x0, res["xf"])
-            zf = ca.horzcat(z0, res["zf"])
             lm = np.concatenate([self.U[3], [float(self.trial.length_spline(self.grid[-1]))]])
+            # CasADi #2806/#4063 report wrong IDAS sensitivities of algebraic outputs. As a
+            # precaution only x is taken from IDAS and l̃_CE is re-solved from the force
+            # balance at every output time (derivatives by the implicit function theorem);
+            # tests/test_simulation.py checks the result against central differences.
+            zg = ca.horzcat(z0, res["zf"])
+            zf = self._z_solver(mdl).map(self.grid.size)(zg, ca.vertcat(xf, lm.reshape(1, -1),
+                                                                     ca.repmat(ca.vertcat(c, p), 1, self.grid.size)))
             Y = mdl.output_function.map(self.grid.size)(xf, zf, lm.reshape(1, -1), c, p)
         return Y[:, self.sample_index.tolist()]
+
+    @staticmethod
+    def _z_solver(mdl: HuxleyModel) -> ca.Function:
+        """l̃_CE from the force balance given x, l_MTC, anchor and p (Newton, IFT derivatives)."""
+        x = ca.vertcat(mdl.n, mdl.gamma)
+        G = ca.Function("alg_z", [mdl.z, ca.vertcat(x, mdl.l_mtc, mdl.c, mdl.p)], [mdl.alg_expr])
+        return ca.rootfinder("z_newton", "newton", G, {"abstol": 1e-13, "max_iter": 30})
 
     def _rest_z(self, p: ca.MX, params: Parameters):
         """l̃_CE at rest as a differentiable function of ``p`` (Newton from the brentq root)."""
@@ -356,11 +430,14 @@ class Simulator:
         return np.asarray(f).ravel(), np.asarray(J)
 
     def _collocation_sensitivities(self, params: Parameters, names: tuple):
-        stepper = self.stepper
-        if stepper.newton != "unrolled" or not stepper.accepts(params):
-            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
-                                  f"the unrolled stepper (default sigma and x_split)")
+        # the nominal run fixes the substeps and the Newton tier the trial needs
         z0, g0 = self.initial_state(params)
+        _, stats = self._run_collocation(params, z0, g0, params.to_vector())
+        if stats["newton"] != "unrolled":
+            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
+                                  f"the unrolled stepper; this run needed {stats['newton']} "
+                                  f"({stats.get('fallback', '')})")
+        stepper = self._get_stepper("unrolled", stats["iterations"])
         X0 = stepper.initial_state(z0, g0, params)
         S0 = self._initial_sensitivity(params, z0, names)
         traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)

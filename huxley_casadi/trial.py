@@ -161,6 +161,8 @@ class Trial:
         a1 = s(tk, 1)
         a2 = s(tk, 2) / 2.0
         a3 = s(mid, 3) / 6.0
-        stim = self.stim_at(tk, pulse_width)
+        # at the midpoint: an edge within 1 ns of a sample was merged into it, and the
+        # interval start would then sit on the wrong side of a 1-ulp-later edge
+        stim = self.stim_at(mid, pulse_width)
         xb = np.full_like(tk, 0.0 if self.blebbistatin else 1.0)
         return np.vstack([stim, xb, tk, a0, a1, a2, a3])

@@ -1,0 +1,40 @@
+"""Shared trial factories for the tests (2 kHz sampling as in EXPERIMENT.md)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import huxley_casadi as hc
+
+FS = 2000.0
+
+
+def sinusoid_trial(params: hc.Parameters, amplitude=0.5e-3, frequency=2.0, n_pulses=5,
+                   phase="con", cycles=2, name=None, duration=None, blebbistatin=False):
+    """Sinusoid about l_MTC,opt starting at the length maximum (con) or minimum (ecc)."""
+    T = cycles / frequency if duration is None else duration
+    t = np.arange(int(round(T * FS)) + 1) / FS
+    s = 1.0 if phase == "con" else -1.0
+    l = params.l_mtc_opt + s * amplitude * np.cos(2 * np.pi * frequency * t)
+    pulses = np.concatenate([c / frequency + np.arange(n_pulses) / 100.0
+                             for c in range(int(np.ceil(T * frequency)))])
+    pulses = np.round(pulses[pulses <= t[-1]] * FS) / FS
+    return hc.Trial(t=t, l_mtc=l, pulse_times=pulses, kind="sinusoid",
+                    name=name or f"sin_{amplitude * 1e3:.2f}mm_{frequency:g}Hz_{phase}",
+                    blebbistatin=blebbistatin)
+
+
+def isometric_trial(params: hc.Parameters, offset=0.0, rate=100.0, train=0.3, rest=0.1,
+                    after=0.2, name=None, pulse_width=None):
+    T = rest + train + after
+    t = np.arange(int(round(T * FS)) + 1) / FS
+    l = np.full_like(t, params.l_mtc_opt + offset)
+    n = int(round(train * rate))
+    pulses = np.round((rest + np.arange(n) / rate) * FS) / FS
+    return hc.Trial(t=t, l_mtc=l, pulse_times=pulses, kind="force_length",
+                    name=name or f"iso_{offset * 1e3:+.2f}mm_{rate:g}Hz")
+
+
+@pytest.fixture(scope="session")
+def animal1():
+    return hc.Parameters.virtual_animal(1)

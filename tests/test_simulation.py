@@ -1,0 +1,166 @@
+"""Simulation of the DAE (MODEL.md §6) with both integrators."""
+import numpy as np
+import pytest
+
+import huxley_casadi as hc
+from huxley_casadi import elements
+from huxley_casadi.simulation import EDGE_TOL, RESIDUAL_TOL
+
+from conftest import isometric_trial, sinusoid_trial
+
+P1 = hc.Parameters.virtual_animal(1)
+
+
+@pytest.fixture(scope="module")
+def trials():
+    return {
+        "con": sinusoid_trial(P1, 0.5e-3, 2.0, 5, "con"),
+        "ecc": sinusoid_trial(P1, 0.5e-3, 2.0, 5, "ecc"),
+        "short": isometric_trial(P1, offset=-1.0e-3),      # SEE slack at rest
+        "long": isometric_trial(P1, offset=0.75e-3),
+        "ff150": isometric_trial(P1, rate=150.0, train=0.5),
+    }
+
+
+@pytest.mark.parametrize("name", ["con", "ecc", "short", "long", "ff150"])
+@pytest.mark.parametrize("k", [1, 5, 6])
+def test_collocation_force_balance_residual_below_1e8(trials, name, k):
+    p = hc.Parameters.virtual_animal(k)
+    r = hc.simulate(p, trials[name])
+    assert r.max_residual <= RESIDUAL_TOL * p.F_max
+    assert np.all(np.isfinite(r.force))
+    # the moving window keeps its edges empty
+    assert r.n_edge.max() <= EDGE_TOL
+
+
+def test_idas_and_collocation_agree(trials):
+    """Two discretisations: moving window + Radau IIA against a fixed covering grid + BDF."""
+    for name in ("ecc", "short"):
+        tr = trials[name]
+        if name == "ecc":   # one cycle keeps IDAS fast enough for the suite
+            tr = sinusoid_trial(P1, 0.5e-3, 2.0, 5, "ecc", cycles=1)
+        rc = hc.simulate(P1, tr, "collocation")
+        ri = hc.simulate(P1, tr, "idas")
+        assert ri.max_residual <= RESIDUAL_TOL * P1.F_max
+        err = np.max(np.abs(rc.force - ri.force)) / P1.F_max
+        assert err < 1e-3, f"{name}: IDAS vs collocation {err:.2e} F_max"
+        assert ri.n_states > 4 * rc.n_states     # the fixed grid covers the excursion
+
+
+def test_fused_tetanus_at_optimum_gives_f_max():
+    """Continuous stimulation: γ → 1, q → 1, l_CE → l_CE,opt, F_SEE → F_max (MODEL.md §4, §5)."""
+    t = np.arange(0, 1.6 + 1e-12, 1 / 2000.0)
+    pulses = np.arange(0.1, 1.6, 0.004)         # 4-ms blocks back to back: stim = 1
+    tr = hc.Trial(t=t, l_mtc=np.full_like(t, P1.l_mtc_opt), pulse_times=pulses, name="fused")
+    r = hc.simulate(P1, tr)
+    assert r.gamma[-1] == pytest.approx(1.0, abs=1e-6)
+    assert r.q[-1] == pytest.approx(1.0, abs=1e-6)
+    assert r.force[-1] / P1.F_max == pytest.approx(1.0, abs=2e-5)
+    assert r.l_ce[-1] / P1.l_ce_opt == pytest.approx(1.0, abs=1e-6)
+
+
+def test_rest_state_is_passive_and_consistent(trials):
+    r = hc.simulate(P1, trials["long"])
+    f_reg = elements.reg_force(r.l_ce[0], P1.F_max, P1.l_ce_opt, P1.eps_reg)
+    assert r.force[0] == pytest.approx(r.f_pee[0] + f_reg, rel=1e-12)    # F_SEE = F_PEE + F_reg
+    assert r.f_ce[0] == 0.0
+    assert abs(r.residual[0]) <= RESIDUAL_TOL * P1.F_max
+    short = hc.simulate(P1, trials["short"])
+    assert short.force[0] == 0.0 and short.l_ce[0] == pytest.approx(P1.l_ce_opt, rel=1e-9)
+
+
+def test_energetics_outputs(trials):
+    p = P1.replace(c1=0.4, c2=0.1, c3=50.0)
+    r = hc.simulate(p, trials["con"])
+    assert np.all(r.j1 >= -1e-12) and np.all(r.j2 >= -1e-12)
+    assert np.allclose(r.p_cb, p.c1 * r.j1 + p.c2 * r.j2, rtol=1e-12, atol=1e-12)
+    assert np.allclose(r.p_act, p.c3 * r.gamma, rtol=1e-12)
+    assert np.allclose(r.p_tot, r.p_cb + r.p_act, rtol=1e-12)
+    assert r.j1.max() > 0 and r.j2.max() > 0
+
+
+def test_blebbistatin_removes_cross_bridge_force(trials):
+    tr = trials["con"]
+    bleb = hc.Trial(t=tr.t, l_mtc=tr.l_mtc, pulse_times=tr.pulse_times, name="bleb",
+                    blebbistatin=True)
+    r0, rb = hc.simulate(P1, tr), hc.simulate(P1, bleb)
+    assert np.max(np.abs(rb.f_ce)) < 1e-12 and np.max(rb.j1 + rb.j2) < 1e-12
+    assert np.allclose(rb.force, rb.f_pee, atol=2e-5 * P1.F_max)
+    assert np.allclose(rb.gamma, r0.gamma, atol=1e-12)      # activation unaffected
+
+
+def test_fast_and_robust_newton_give_the_same_step(trials):
+    tr = sinusoid_trial(P1, 0.25e-3, 3.0, 5, "ecc", cycles=1)
+    sf = hc.Simulator(tr, newton="unrolled")
+    fast = sf.run(P1)
+    sr = hc.Simulator(tr, newton="rootfinder")
+    sr._set_substeps(sf.substeps)        # the same (adaptively refined) time grid
+    robust = sr.run(P1)
+    assert np.array_equal(sr.substeps, sf.substeps)
+    assert fast.stats["newton"] == "unrolled" and robust.stats["newton"] == "rootfinder"
+    assert np.max(np.abs(fast.force - robust.force)) < 1e-9 * P1.F_max
+
+
+def test_other_sigma_falls_back_to_robust_stepper():
+    tr = sinusoid_trial(P1, 0.1e-3, 4.0, 4, "con", cycles=1)
+    r = hc.Simulator(tr).run(P1.replace(sigma=0.06))
+    assert r.stats["newton"] == "rootfinder" and "fallback" in r.stats
+    assert r.max_residual <= RESIDUAL_TOL * P1.F_max
+
+
+def test_simulator_reruns_without_rebuilding(trials):
+    sim = hc.Simulator(trials["con"])
+    a = sim.run(P1)
+    b = sim.run(P1.replace(f1=2 * P1.f1))
+    assert sim.run(P1).force.tolist() == a.force.tolist()
+    assert np.max(np.abs(a.force - b.force)) > 0.01 * P1.F_max
+
+
+# -- sensitivities against central finite differences ---------------------------------------
+def _fd(sim, p, name, rel=1e-6):
+    v = getattr(p, name)
+    h = rel * v
+    return (sim.run(p.replace(**{name: v + h})).force
+            - sim.run(p.replace(**{name: v - h})).force) / (2 * h)
+
+
+def test_collocation_sensitivities_match_finite_differences():
+    tr = sinusoid_trial(P1, 0.5e-3, 4.0, 4, "ecc", cycles=1)
+    sim = hc.Simulator(tr)
+    f, J = sim.sensitivities(P1, hc.DYNAMIC)
+    assert np.allclose(f, sim.run(P1).force, rtol=0, atol=1e-14)
+    for j, name in enumerate(hc.DYNAMIC):
+        fd = _fd(sim, P1, name)
+        scale = np.max(np.abs(fd))
+        # g2 barely moves the force (|dF/dg2| ~ 1e-10 N s): FD error dominates there
+        tol = 1e-4 if name == "g2" else 1e-5
+        assert np.max(np.abs(J[:, j] - fd)) <= tol * scale, name
+
+
+def test_idas_sensitivities_match_finite_differences():
+    """CasADi issues #2806/#4063: IDAS sensitivities of outputs that depend on the algebraic
+    state. The force depends on l_CE (z): checked against central differences."""
+    tr = isometric_trial(P1, rate=100.0, train=0.05, rest=0.02, after=0.03)
+    # tight tolerances: differences of adaptive-step runs are otherwise dominated by the
+    # error control (a 1e-5 step at reltol 1e-7 gave 2 % noise)
+    sim = hc.Simulator(tr, "idas", dxi=0.1, params_for_grid=P1,
+                       idas_options=dict(abstol=1e-12, reltol=1e-10))
+    names = ("f1", "tau_act")
+    f, J = sim.sensitivities(P1, names)
+    for j, name in enumerate(names):
+        fd = _fd(sim, P1, name, rel=1e-4)
+        assert np.max(np.abs(J[:, j] - fd)) <= 1e-5 * np.max(np.abs(fd)), name
+
+
+# -- grid refinement -----------------------------------------------------------------------
+def test_grid_refinement_converges_with_observed_order():
+    tr = sinusoid_trial(P1, 0.5e-3, 3.0, 5, "ecc", cycles=1)
+    dxis = (0.2, 0.1, 0.05, 0.025)
+    forces = {d: hc.Simulator(tr, dxi=d, jit=False).run(P1).force for d in dxis}
+    ref = hc.Simulator(tr, dxi=0.0125, jit=False).run(P1).force
+    err = np.array([np.max(np.abs(forces[d] - ref)) / P1.F_max for d in dxis])
+    ratios = err[:-1] / err[1:]
+    order = np.log2(ratios)
+    assert np.all(np.diff(err) < 0), err
+    assert np.all(order > 1.5), order
+    assert err[2] < 1e-3      # the default spacing meets the 0.1 % F_max target
