@@ -56,9 +56,11 @@ def _distribution(params: Parameters, u: float, x: np.ndarray, smoothed: bool) -
 
 
 def _x_grid(u: float, params: Parameters, dx: float) -> np.ndarray:
-    # upstream end where n = 0; downstream far enough for the tail to decay
-    lo = -1.0 - 5.0 * max(0.0, -u) / max(params.g2, 1.0)
-    hi = 1.5 + 10.0 * params.sigma + 5.0 * max(0.0, u) / max(params.g1 + params.g3, 1.0)
+    # upstream end where n = 0; downstream far enough for the tail to decay (15 decay
+    # lengths: 5 left errors up to 1e-3 in force at |v| = 5 l_CE,opt/s, measured against
+    # the export's independent force–velocity function)
+    lo = -1.0 - 15.0 * max(0.0, -u) / max(params.g2, 1.0)
+    hi = 1.5 + 10.0 * params.sigma + 15.0 * max(0.0, u) / max(params.g1 + params.g3, 1.0)
     return np.arange(lo, hi + dx, dx)
 
 

@@ -49,9 +49,10 @@ VIRTUAL_STATIC = {
 
 #: Common factor applied to the published c1, c2 for the virtual animals (EXPERIMENT.md:
 #: chosen so that the mean total metabolic power in the concentric 0.25 mm, 2 Hz condition
-#: is about 20 W/kg). Determined by ``scripts/make_virtual_lab.py --calibrate`` and recorded
-#: in ``data/virtual_lab.h5``; see docs/virtual_lab.md.
-C12_FACTOR = 1.0
+#: is about 20 W/kg: 20.004 W/kg noise-free at r_F = 0.7). Determined by
+#: ``huxley-casadi lab --calibrate`` (scripts/make_virtual_lab.py) from the published values
+#: and recorded in ``data/virtual_lab.h5``; see docs/data_format.md (virtual laboratory).
+C12_FACTOR = 15.95
 
 
 def _check(k: int) -> None:

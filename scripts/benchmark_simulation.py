@@ -1,0 +1,138 @@
+#!/usr/bin/env python
+"""Benchmark of ``simulate`` (issue: core model, speed targets). Prints, never asserts.
+
+The trial: 1 s of sinusoid, 0.5 mm at 2 Hz, concentric, 5 pulses per cycle at 100 Hz,
+virtual animal 1, sampled at 2 kHz. Reported: build and compile times, wall time per
+simulated second for collocation (compiled and in the CasADi VM) and IDAS, forward
+sensitivities w.r.t. the six dynamic parameters, the number of states, and a plain scipy
+``solve_ivp`` implementation of the same equations at the same accuracy, with ratios.
+
+    python scripts/benchmark_simulation.py [--repeat 5] [--no-scipy] [--out FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import huxley_casadi as hc  # noqa: E402
+from huxley_casadi import simulation  # noqa: E402
+
+
+def bench_trial(p: hc.Parameters) -> hc.Trial:
+    fs = 2000.0
+    t = np.arange(2001) / fs
+    l = p.l_mtc_opt + 0.5e-3 * np.cos(2 * np.pi * 2.0 * t)     # starts at the length maximum
+    pulses = np.concatenate([c / 2.0 + np.arange(5) / 100.0 for c in range(2)])
+    return hc.Trial(t=t, l_mtc=l, pulse_times=pulses, name="sin_0.50mm_2Hz_con_1s")
+
+
+def best_of(f, repeat):
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = f()
+        ts.append(time.perf_counter() - t0)
+    return min(ts), float(np.median(ts)), out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--no-scipy", action="store_true", help="skip the (slow) scipy baseline")
+    ap.add_argument("--out", type=Path, help="also write the report to this file")
+    args = ap.parse_args(argv)
+    p = hc.Parameters.virtual_animal(1)
+    tr = bench_trial(p)
+    T = tr.duration
+    lines = [f"# Simulation benchmark (huxley_casadi {hc.__version__}, CasADi {ca.__version__}, "
+             f"Python {platform.python_version()}, {os.cpu_count()} cores)",
+             f"trial: {tr.name}, {T:.2f} s simulated, {tr.t.size} samples, animal 1", ""]
+
+    def say(s=""):
+        print(s, flush=True)
+        lines.append(s)
+
+    for s in lines:
+        print(s)
+    # build: symbolic model + step (SX), then compile (cold cache: a fresh directory)
+    import tempfile
+    cold = tempfile.mkdtemp(prefix="hc_cache_")
+    old = os.environ.get("HUXLEY_CASADI_CACHE")
+    os.environ["HUXLEY_CASADI_CACHE"] = cold
+    simulation._stepper.cache_clear(), simulation._compiled_step.cache_clear()
+    simulation._trajectory.cache_clear(), simulation._compiled_sens_step.cache_clear()
+    simulation._sens_trajectory.cache_clear()
+    t0 = time.perf_counter()
+    stepper = simulation._stepper(hc.BondGrid().n_points, 0.05, -1.0, 63, "unrolled", "all", 4)
+    stepper.step
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sim = hc.Simulator(tr)
+    t_compile = time.perf_counter() - t0
+    r = sim.run(p)
+    say(f"model build (SX step, {stepper.step.n_instructions()} instructions): {t_build:.2f} s; "
+        f"compile (gcc, cold cache): {t_compile:.2f} s; later builds load the cached library")
+    t0 = time.perf_counter()
+    hc.Simulator(tr)
+    say(f"Simulator construction with a warm cache: {time.perf_counter() - t0:.3f} s")
+    say("")
+    tmin, tmed, r = best_of(lambda: sim.run(p), args.repeat)
+    say(f"collocation (Radau IIA, moving window, compiled): {tmin / T * 1e3:.1f} ms per simulated s "
+        f"(median {tmed / T * 1e3:.1f}); states {r.n_states} (window of {sim.model.N} points + γ + l_CE); "
+        f"steps {r.stats['steps']}; max residual {r.max_residual / p.F_max:.1e} F_max")
+    sim_vm = hc.Simulator(tr, jit=False)
+    tmin_vm, _, _ = best_of(lambda: sim_vm.run(p), max(1, args.repeat // 2))
+    say(f"collocation in the CasADi VM (no compile): {tmin_vm / T * 1e3:.1f} ms per simulated s "
+        f"(compiling wins {tmin_vm / tmin:.1f}×)")
+    sim_rf = hc.Simulator(tr, newton="rootfinder", jit=False)
+    trf, _, _ = best_of(lambda: sim_rf.run(p), 1)
+    say(f"collocation with CasADi rootfinder per step (first version): {trf / T * 1e3:.0f} ms per "
+        f"simulated s (unrolled + pruned + compiled wins {trf / tmin:.0f}×)")
+    sim.sensitivities(p, hc.DYNAMIC)           # compile the sensitivity step (cold)
+    ts, tsm, (f, J) = best_of(lambda: sim.sensitivities(p, hc.DYNAMIC), args.repeat)
+    ts_only = ts - tmin    # sensitivities() runs the nominal trajectory first
+    say(f"forward sensitivities w.r.t. {', '.join(hc.DYNAMIC)}: {ts / T * 1e3:.1f} ms per simulated s "
+        f"including the nominal run; the sensitivity pass alone {ts_only / tmin:.1f}× a simulation "
+        f"(target ≤ 5×)")
+    say("")
+    t0 = time.perf_counter()
+    si = hc.Simulator(tr, "idas", params_for_grid=p)
+    t_ib = time.perf_counter() - t0
+    ti, _, ri = best_of(lambda: si.run(p), 1)
+    err = np.max(np.abs(ri.force - r.force)) / p.F_max
+    say(f"IDAS (fixed grid covering the excursion, csparse, nonlin_conv_coeff 0.01): "
+        f"{ti / T * 1e3:.0f} ms per simulated s; states {ri.n_states}; build {t_ib:.2f} s; "
+        f"steps {ri.stats.get('nsteps')}; |F_IDAS − F_colloc| ≤ {err:.1e} F_max")
+    if not args.no_scipy:
+        from scipy_baseline import simulate_scipy
+        t0 = time.perf_counter()
+        fs_, info = simulate_scipy(p, tr)
+        tsp = time.perf_counter() - t0
+        err_s = np.max(np.abs(fs_ - ri.force)) / p.F_max
+        say(f"scipy solve_ivp (BDF, same grid as IDAS, l_CE by brentq in every RHS call): "
+            f"{tsp / T:.1f} s per simulated s; {info['nfev']} RHS evaluations; "
+            f"|F_scipy − F_IDAS| ≤ {err_s:.1e} F_max")
+        say(f"ratio scipy / collocation: {tsp / tmin:.0f}× (target ≥ 50×)")
+    say("")
+    say(f"targets: ≤ 50 ms per simulated s → {tmin / T * 1e3:.1f} ms; sensitivities ≤ 5× → "
+        f"{ts_only / tmin:.1f}×")
+    if old is None:
+        os.environ.pop("HUXLEY_CASADI_CACHE", None)
+    else:
+        os.environ["HUXLEY_CASADI_CACHE"] = old
+    if args.out:
+        args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
