@@ -1,0 +1,208 @@
+"""The experimental protocol of EXPERIMENT.md as :class:`~huxley_casadi.Trial` objects.
+
+Per animal (lengths relative to ``l_MTC,opt = l_CE,opt + l_SEE,0 (1 + ε_SEE)``):
+
+1. force–length: isometric tetani (100 Hz, 0.3 s) at 8 lengths, −1.0 … +0.75 mm;
+2. force–frequency: isometric at l_MTC,opt, 0.5-s trains at 10 … 150 Hz;
+3. sinusoids: 10 (amplitude, frequency, pulses) conditions × {concentric, eccentric};
+4. metabolic: 2-min trials of which the first two cycles are recorded, concentric and
+   eccentric at three conditions, a repeat of the concentric (0.25 mm, 2 Hz) one, and
+   concentric and eccentric (0.25 mm, 2 Hz) after blebbistatin.
+
+All trials are sampled at 2 kHz (``t = k / fs`` exactly) and start with the bundle at
+rest. The lengths built here are exact; the measurement model (quantisation, noise) is
+applied by :mod:`huxley_casadi.virtual_lab`.
+
+Timing choices (EXPERIMENT.md leaves them open; they are fixed here)
+-------------------------------------------------------------------
+* Isometric trials (force–length, force–frequency): ``REST_BEFORE`` = 0.2 s at rest
+  before the first pulse (the passive force is read there, and it serves as the noise
+  baseline), then the train, then ``REST_AFTER`` = 0.3 s of relaxation (several τ_deact).
+* Sinusoidal and metabolic trials: the length is held for ``HOLD_BEFORE`` = 0.1 s, then
+  two movement cycles ``l(t) = l_MTC,opt + s·A·cos(2π f (t − t_m))`` follow, with
+  ``t_m = HOLD_BEFORE`` the movement start and ``s = +1`` for concentric, ``−1`` for
+  eccentric. A trial ends at the sample nearest to the end of its second cycle (at 3 Hz,
+  1/6 ms before it: 2/3 s is not a whole number of 0.5-ms samples). The movement
+  therefore starts at the length maximum (concentric) or minimum
+  (eccentric) with zero velocity, and each cycle's train starts exactly there: pulses at
+  ``t_m + c/f + i/rate``, c = 0, 1 and i = 0 … n−1. The trial ends with the second
+  cycle. The *first cycle* of a metabolic trial (MODEL.md §7) is
+  ``[t_m, t_m + 1/f]``; ``meta["movement_start"]`` records ``t_m``.
+* Pulses are at 100 Hz (``pulse_rate``) unless a trial says otherwise; a train of
+  duration D at rate r has ``round(D r)`` pulses at ``i / r``.
+
+Condition attributes (``Trial.meta``, SI units): ``amplitude`` [m], ``frequency`` [Hz]
+(movement), ``n_pulses`` (per cycle or per train), ``pulse_rate`` [Hz], ``phase``
+("con"/"ecc"), ``offset`` [m] (length relative to l_MTC,opt), ``movement_start`` [s],
+``train_duration`` [s], ``repeat`` (0 for the first metabolic trial of a condition).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .parameters import Parameters
+from .trial import Trial
+
+FS = 2000.0                       #: sampling rate [Hz] (EXPERIMENT.md)
+PULSE_RATE = 100.0                #: default stimulation rate [Hz]
+REST_BEFORE = 0.2                 #: rest before an isometric train [s]
+REST_AFTER = 0.3                  #: relaxation after an isometric train [s]
+HOLD_BEFORE = 0.1                 #: hold before the movement of a cyclic trial [s]
+
+FL_OFFSETS_MM = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75)
+FL_DURATION = 0.3                 #: force–length tetanus duration [s]
+FF_RATES = (10.0, 20.0, 30.0, 50.0, 80.0, 100.0, 150.0)
+FF_DURATION = 0.5                 #: force–frequency train duration [s]
+#: (amplitude mm, movement frequency Hz, pulses per cycle)
+SINUSOIDS = ((0.10, 1.0, 4), (0.10, 4.0, 4), (0.25, 0.5, 8), (0.25, 1.0, 6), (0.25, 2.0, 5),
+             (0.25, 3.0, 5), (0.25, 4.0, 4), (0.50, 1.0, 8), (0.50, 2.0, 6), (0.50, 3.0, 5))
+#: metabolic conditions (amplitude mm, frequency Hz); 5 pulses at 100 Hz per cycle
+METABOLIC = ((0.25, 2.0), (0.50, 2.0), (0.25, 3.0))
+METABOLIC_PULSES = 5
+#: the condition that is repeated, and measured again after blebbistatin
+REFERENCE = (0.25, 2.0)
+PHASES = ("con", "ecc")
+N_CYCLES = 2
+
+
+def _times(duration: float, fs: float) -> np.ndarray:
+    n = int(round(duration * fs)) + 1
+    return np.arange(n) / fs
+
+
+def _train(start: float, n: int, rate: float, fs: float = FS) -> np.ndarray:
+    """Pulse times; those within 1e-6 sample of a sample time are put exactly on it, so
+    that a sampled stimulus channel (CSV export) has its rising edge at the pulse."""
+    p = start + np.arange(n) / rate
+    k = np.round(p * fs)
+    return np.where(np.abs(p * fs - k) < 1e-6, k / fs, p)
+
+
+def _mm(x: float) -> str:
+    return f"{x:+.2f}mm" if x else "0.00mm"
+
+
+def isometric_trial(params: Parameters, name: str, kind: str, offset: float, n_pulses: int,
+                    rate: float, train_duration: float, fs: float = FS) -> Trial:
+    """An isometric train at ``l_MTC,opt + offset`` [m]: rest, train, relaxation."""
+    t = _times(REST_BEFORE + train_duration + REST_AFTER, fs)
+    l = np.full_like(t, params.l_mtc_opt + offset)
+    pulses = _train(REST_BEFORE, n_pulses, rate, fs)
+    meta = dict(offset=offset, pulse_rate=rate, n_pulses=n_pulses, train_duration=train_duration)
+    return Trial(t=t, l_mtc=l, pulse_times=pulses, name=name, kind=kind, meta=meta)
+
+
+def force_length_trials(params: Parameters, fs: float = FS) -> list[Trial]:
+    """Isometric tetani (100 Hz, 0.3 s) at l_MTC,opt − 1.0 … + 0.75 mm (EXPERIMENT.md §1)."""
+    n = int(round(FL_DURATION * PULSE_RATE))
+    return [isometric_trial(params, f"fl_{_mm(d)}", "force_length", d * 1e-3, n, PULSE_RATE,
+                            FL_DURATION, fs) for d in FL_OFFSETS_MM]
+
+
+def force_frequency_trials(params: Parameters, fs: float = FS) -> list[Trial]:
+    """Isometric 0.5-s trains at l_MTC,opt, 10 … 150 Hz (EXPERIMENT.md §2)."""
+    return [isometric_trial(params, f"ff_{int(r):03d}Hz", "force_frequency", 0.0,
+                            int(round(FF_DURATION * r)), r, FF_DURATION, fs) for r in FF_RATES]
+
+
+def cyclic_trial(params: Parameters, name: str, kind: str, amplitude: float, frequency: float,
+                 n_pulses: int, phase: str, rate: float = PULSE_RATE, fs: float = FS,
+                 **meta) -> Trial:
+    """Two sinusoidal cycles about l_MTC,opt, a train per cycle (see module docstring).
+
+    Parameters
+    ----------
+    amplitude : [m]; frequency : movement frequency [Hz]; n_pulses : pulses per cycle;
+    phase : "con" (train at the length maximum) or "ecc" (train at the length minimum).
+    """
+    if phase not in PHASES:
+        raise ValueError(f"trial {name!r}: phase {phase!r} must be 'con' or 'ecc'")
+    period = 1.0 / frequency
+    t = _times(HOLD_BEFORE + N_CYCLES * period, fs)
+    sign = 1.0 if phase == "con" else -1.0
+    tm = np.maximum(t - HOLD_BEFORE, 0.0)
+    l = params.l_mtc_opt + sign * amplitude * np.cos(2.0 * np.pi * frequency * tm)
+    pulses = np.concatenate([_train(HOLD_BEFORE + c * period, n_pulses, rate, fs)
+                             for c in range(N_CYCLES)])
+    meta = dict(amplitude=amplitude, frequency=frequency, n_pulses=n_pulses, pulse_rate=rate,
+                phase=phase, movement_start=HOLD_BEFORE, **meta)
+    return Trial(t=t, l_mtc=l, pulse_times=pulses, name=name, kind=kind, meta=meta)
+
+
+def sinusoid_trials(params: Parameters, fs: float = FS) -> list[Trial]:
+    """The 20 sinusoidal trials (10 conditions × con/ecc, EXPERIMENT.md §3)."""
+    return [cyclic_trial(params, f"sin_{a:.2f}mm_{f:g}Hz_{ph}", "sinusoid", a * 1e-3, f, n, ph,
+                         fs=fs)
+            for a, f, n in SINUSOIDS for ph in PHASES]
+
+
+def metabolic_trials(params: Parameters, repeat: bool = True, fs: float = FS) -> list[Trial]:
+    """The recorded first two cycles of the 2-min metabolic trials (EXPERIMENT.md §4).
+
+    Concentric and eccentric at each of :data:`METABOLIC`; with ``repeat`` a second
+    concentric trial at :data:`REFERENCE` (``repeat=1``); then after blebbistatin
+    concentric and eccentric at :data:`REFERENCE` (``Trial.blebbistatin``). The measured
+    power and ``r_F`` are added by the virtual laboratory (or come with a recording).
+    """
+    out = []
+    for a, f in METABOLIC:
+        for ph in PHASES:
+            out.append(cyclic_trial(params, f"met_{a:.2f}mm_{f:g}Hz_{ph}", "metabolic", a * 1e-3,
+                                    f, METABOLIC_PULSES, ph, fs=fs, repeat=0))
+    a, f = REFERENCE
+    if repeat:
+        out.append(cyclic_trial(params, f"met_{a:.2f}mm_{f:g}Hz_con_r1", "metabolic", a * 1e-3, f,
+                                METABOLIC_PULSES, "con", fs=fs, repeat=1))
+    for ph in PHASES:
+        tr = cyclic_trial(params, f"met_bleb_{a:.2f}mm_{f:g}Hz_{ph}", "metabolic", a * 1e-3, f,
+                          METABOLIC_PULSES, ph, fs=fs, repeat=0)
+        out.append(_with_blebbistatin(tr))
+    return out
+
+
+def _with_blebbistatin(tr: Trial) -> Trial:
+    return Trial(t=tr.t, l_mtc=tr.l_mtc, pulse_times=tr.pulse_times, name=tr.name, kind=tr.kind,
+                 meta=tr.meta, blebbistatin=True)
+
+
+def protocol_trials(params: Parameters, repeat: bool = True, fs: float = FS) -> list[Trial]:
+    """Every trial of one animal's protocol, in the order of EXPERIMENT.md."""
+    return (force_length_trials(params, fs) + force_frequency_trials(params, fs)
+            + sinusoid_trials(params, fs) + metabolic_trials(params, repeat, fs))
+
+
+def first_cycle(trial: Trial) -> tuple[float, float]:
+    """The first movement cycle ``[t_m, t_m + 1/f]`` of a cyclic trial [s] (MODEL.md §7).
+
+    ``t_m`` is ``meta["movement_start"]`` when recorded, else the first sample (the same
+    rule as :func:`huxley_casadi.energetics.cycle_window`); ``f`` is ``meta["frequency"]``.
+    """
+    if "frequency" not in trial.meta:
+        raise ValueError(f"trial {trial.name!r}: meta lacks 'frequency', needed for the first "
+                         f"cycle")
+    f = float(trial.meta["frequency"])
+    t0 = float(trial.meta.get("movement_start", trial.t[0]))
+    return t0, t0 + 1.0 / f
+
+
+def cycle_mean(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> float:
+    """Time average (1/(t1 − t0)) ∫ y dt over [t0, t1] of the sampled ``y`` [same unit].
+
+    Trapezoidal on the samples inside the window, with values at ``t0`` and ``t1``
+    interpolated linearly when they fall between samples (as
+    :func:`huxley_casadi.energetics.cycle_features` does), so that the average is over
+    exactly one period.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    eps = 1e-9 * max(1.0, t1 - t0)
+    if not t[0] - eps <= t0 < t1 <= t[-1] + eps:
+        raise ValueError(f"cycle [{t0:g}, {t1:g}] s is not within the samples "
+                         f"[{t[0]:g}, {t[-1]:g}] s")
+    m = (t >= t0 - eps) & (t <= t1 + eps)
+    tc, yc = t[m], y[m]
+    if tc.size == 0 or tc[0] > t0 + eps:
+        tc, yc = np.insert(tc, 0, t0), np.insert(yc, 0, np.interp(t0, t, y))
+    if tc[-1] < t1 - eps:
+        tc, yc = np.append(tc, t1), np.append(yc, np.interp(t1, t, y))
+    return float(np.sum(0.5 * (yc[1:] + yc[:-1]) * np.diff(tc)) / (t1 - t0))

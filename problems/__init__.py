@@ -1,0 +1,1 @@
+"""Estimation problems, one module per problem, each built from ``huxley_casadi`` pieces."""
