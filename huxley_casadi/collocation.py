@@ -65,7 +65,8 @@ class RadauStepper:
     Parameters
     ----------
     newton : "unrolled" or "rootfinder" (see module docstring).
-    iterations : Newton iterations of the unrolled variant.
+    iterations, chord : unrolled variant: Newton iterations, then chord iterations with the
+        last Jacobian.
     band : unrolled variant: largest distance [h] of the window from its anchor position
         for which the pruned normals are exact; beyond it the step reports ``lag > band``.
     sigma, x_split : unrolled variant: the values of σ and x_split the pruning is built
@@ -75,7 +76,7 @@ class RadauStepper:
     """
 
     def __init__(self, model: HuxleyModel, max_shift: int = 63, *, newton: str = "unrolled",
-                 iterations: int = 3, band: float = 0.3, sigma: float = 0.05,
+                 iterations: int = 2, chord: int = 2, band: float = 0.3, sigma: float = 0.05,
                  x_split: float = 0.8, outputs: str = "all", abstol: float = 1e-12,
                  max_iter: int = 30):
         if newton not in ("unrolled", "rootfinder"):
@@ -87,6 +88,7 @@ class RadauStepper:
         self.max_shift = int(max_shift)
         self.newton = newton
         self.iterations = int(iterations)
+        self.chord = int(chord)
         self.band = float(band)
         self.sigma = float(sigma)
         self.x_split = float(x_split)
@@ -103,7 +105,7 @@ class RadauStepper:
 
     @property
     def n_state(self) -> int:
-        return self.N + 3
+        return self.N + 6        # n, γ, l̃_CE, anchor c, reservoir A0, A1, dl̃_CE/dt
 
     def accepts(self, params) -> bool:
         """Whether the fast variant's pruning is valid for these parameter values."""
@@ -146,9 +148,10 @@ class RadauStepper:
                 w.append(Phi((x[j] - x_split) / sig))
         return ca.vertcat(*w)
 
-    def _stages(self, Z, n0, q, lm, c, dt, P, k):
+    def _stages(self, Z, n0, q, lm, c, dt, P, k, A=None):
         """Stage values N1, N2 of every point and the two stage residuals, for stage
-        lengths Z (l̃_CE). Returns (res, N2, x2, g2)."""
+        lengths Z (l̃_CE); ``A`` the reservoir moments (A0, A1) at the two stages.
+        Returns (res, N2, x2, g2)."""
         m = self.model
         offs = ca.DM(m.grid.offsets)
         xs, alpha, beta, lce, gs = [], [], [], [], []
@@ -173,8 +176,10 @@ class RadauStepper:
         det = m11 * m22 - m12 * m21
         N1 = (r1 * m22 - m12 * r2) / det
         N2 = (m11 * r2 - m21 * r1) / det
-        res = ca.vertcat(m.force_balance(N1, lce[0], lm[0], xs[0]),
-                         m.force_balance(N2, lce[1], lm[1], xs[1]))
+        # bridges in the reservoir sit at x = ξ + k l_CE: moment A1 + k l_CE A0
+        mom = [0.0, 0.0] if A is None else [A[i][1] + k * lce[i] * A[i][0] for i in range(2)]
+        res = ca.vertcat(m.force_balance(N1, lce[0], lm[0], xs[0], mom[0]),
+                         m.force_balance(N2, lce[1], lm[1], xs[1], mom[1]))
         return res, N2, xs[1], gs[1]
 
     def _shift(self, n, m):
@@ -207,12 +212,21 @@ class RadauStepper:
         N = self.N
         P = mdl.P
         n, gamma, z, c = X[:N], X[N], X[N + 1], X[N + 2]
+        A0, A1, zdot = X[N + 3], X[N + 4], X[N + 5]
         stim, xb, dt = U[0], U[1], U[2]
         a = U[3:7]
         k = mdl.x_per_m
         # re-anchor by whole cells so that point 0 sits at x_lo (bounded per step)
         drift = (k * z * P["l_ce_opt"] - c - mdl.grid.x_lo) / mdl.grid.dxi
         m = ca.fmin(ca.fmax(ca.floor(drift + 0.5), -self.max_shift), self.max_shift)
+        # points leaving at the left (m < 0: old points 0 … −m−1) join the reservoir. Below
+        # x_lo ≤ −8.5σ, f = 0 and g = g2 exactly, so their attached mass decays as
+        # e^{−g2 t} whatever x: two moments in the material coordinate ξ = jΔξ − c carry
+        # them exactly (A0 = Σ n Δξ, A1 = Σ n ξ Δξ).
+        j = ca.DM(np.arange(N))
+        leaving = ca.if_else(j < -m, 1.0, 0.0) * n * mdl.grid.dxi
+        A0 = A0 + ca.sum1(leaving)
+        A1 = A1 + ca.dot(leaving, j * mdl.grid.dxi - c)
         n = self._shift(n, m)
         c = c + m * mdl.grid.dxi
         # γ exactly (linear ODE with constant stimulus on the step, Eqn 6); q by Eqn 5
@@ -221,38 +235,53 @@ class RadauStepper:
         qs = ca.vertcat(*[elements.active_state(g_, P["kappa"], P["n_coop"]) for g_ in gam]) * xb
         lm = ca.vertcat(*[a[0] + a[1] * t_ + a[2] * t_ ** 2 + a[3] * t_ ** 3
                           for t_ in (ci * dt for ci in _C)])
-        # predictor: the CE follows the MTC (stiff SEE)
-        Z0 = z + (lm - a[0]) / P["l_ce_opt"]
-        return dict(n=n, c=c, gam=gam, qs=qs, lm=lm, dt=dt, Z0=Z0, k=k)
+        # predictor: the CE velocity of the last step, extrapolated (O(dt²) where smooth)
+        Z0 = z + zdot * ca.vertcat(*[ci * dt for ci in _C])
+        decay = [ca.exp(-P["g2"] * ci * dt) for ci in _C]
+        As = [(A0 * d, A1 * d) for d in decay]
+        return dict(n=n, c=c, gam=gam, qs=qs, lm=lm, dt=dt, Z0=Z0, k=k, A=As, z=z)
 
     def _post(self, Z, pre):
         """State after the step and outputs at its end, for stage lengths Z (SX)."""
         mdl = self.model
         P = mdl.P
         k, c, lm = pre["k"], pre["c"], pre["lm"]
-        res, n_new, x2, g2 = self._stages(Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k)
+        res, n_new, x2, g2 = self._stages(Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k,
+                                          pre["A"])
         z_new = Z[1]
         l_ce = z_new * P["l_ce_opt"]
         lag = ca.fmax(ca.fabs(k * Z[0] * P["l_ce_opt"] - c - mdl.grid.x_lo),
                       ca.fabs(k * l_ce - c - mdl.grid.x_lo))
-        X_new = ca.vertcat(n_new, pre["gam"][1], z_new, c)
+        A0e, A1e = pre["A"][1]
+        X_new = ca.vertcat(n_new, pre["gam"][1], z_new, c, A0e, A1e,
+                           (z_new - pre["z"]) / pre["dt"])
         if self.outputs == "all":
             w = self._split_weight(x2, P["sigma"], P["x_split"])
-            out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, g=g2, w=w)
+            out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, g=g2, w=w,
+                                   moment=A1e + k * l_ce * A0e, flux_below=P["g2"] * A0e)
+            # the left edge feeds the reservoir; only the right edge can lose bridges
+            out["n_edge"] = ca.fabs(n_new[-1])
             y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS])
         else:
             f_see = elements.see_force(lm[1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
-            y = ca.vertcat(f_see, res[1] * P["F_max"],
-                           ca.fmax(ca.fabs(n_new[0]), ca.fabs(n_new[-1])))
+            y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_new[-1]))
         return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res)))
 
     def _newton_unrolled(self, X, U, pre, res_s, Zs):
-        """Z after ``iterations`` Newton steps from the predictor (SX, unrolled)."""
+        """Z after ``iterations`` Newton steps from the predictor, then ``chord`` steps that
+        reuse the last Jacobian (each costs a residual only). The result is not
+        differentiated (sensitivity_step applies the implicit function theorem at it), so
+        the cheaper chord steps cost no derivative accuracy."""
         p = self.model.p
         GJ = ca.Function("GJ", [Zs, X, U, p], [res_s, ca.jacobian(res_s, Zs)])
+        Gf = ca.Function("G", [Zs, X, U, p], [res_s])
         Z = pre["Z0"]
-        for _ in range(self.iterations):
-            G, J = GJ(Z, X, U, p)
+        J = None
+        for it in range(self.iterations + self.chord):
+            if it < self.iterations:
+                G, J = GJ(Z, X, U, p)
+            else:
+                G = Gf(Z, X, U, p)
             det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
             Z = Z - ca.vertcat(J[1, 1] * G[0] - J[0, 1] * G[1],
                                J[0, 0] * G[1] - J[1, 0] * G[0]) / det
@@ -265,7 +294,7 @@ class RadauStepper:
         pre = self._pre(X, U)
         Zs = ca.SX.sym("Zs", 2)
         res_s = self._stages(Zs, pre["n"], pre["qs"], pre["lm"], pre["c"], pre["dt"],
-                             mdl.P, pre["k"])[0]
+                             mdl.P, pre["k"], pre["A"])[0]
         return X, U, mdl.p, pre, Zs, res_s
 
     @cached_property
@@ -337,4 +366,4 @@ class RadauStepper:
 
     def initial_state(self, z0: float, gamma0: float, params) -> np.ndarray:
         c0 = self.model.grid.anchor(z0 * params.l_ce_opt, params.x_per_m)
-        return np.concatenate([np.zeros(self.N), [gamma0, z0, c0]])
+        return np.concatenate([np.zeros(self.N), [gamma0, z0, c0, 0.0, 0.0, 0.0]])

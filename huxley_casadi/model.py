@@ -89,11 +89,15 @@ class HuxleyModel:
             nrm = rates.normals(x, P["sigma"])
         return rates.rates_from_normals(x, nrm, P["f1"], P["g1"], P["g2"], P["g3"], P["sigma"])
 
-    def ce_force(self, n, x):
-        """F_CE = F_max Σ n_j x_j Δξ / M₀ (Eqn 10)."""
-        return self.P["F_max"] * self.grid.dxi * ca.dot(n, x) / self.M0
+    def ce_force(self, n, x, moment=0.0):
+        """F_CE = F_max Σ n_j x_j Δξ / M₀ (Eqn 10).
 
-    def force_balance(self, n, l_ce, l_mtc, x):
+        ``moment``: Σ n x Δξ of attached bridges kept outside the grid (the collocation's
+        reservoir of bridges that left the window at small x), added to the sum.
+        """
+        return self.P["F_max"] * (self.grid.dxi * ca.dot(n, x) + moment) / self.M0
+
+    def force_balance(self, n, l_ce, l_mtc, x, moment=0.0):
         """The algebraic equation of the DAE, scaled by F_max (MODEL.md §6, Eqn 2):
 
             0 = [F_SEE(l_MTC − l_CE) − F_PEE(l_CE) − F_CE(n, l_CE) − F_reg(l_CE)] / F_max
@@ -102,7 +106,7 @@ class HuxleyModel:
         f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
         f_reg = elements.reg_force(l_ce, P["F_max"], P["l_ce_opt"], P["eps_reg"])
-        return (f_see - f_pee - self.ce_force(n, x) - f_reg) / P["F_max"]
+        return (f_see - f_pee - self.ce_force(n, x, moment) - f_reg) / P["F_max"]
 
     def n_rate(self, n, q, fiso, x):
         """dn_j/dt = q f_isom f(x_j) − (f(x_j) + g(x_j)) n_j (Eqn 7)."""
@@ -115,7 +119,7 @@ class HuxleyModel:
         fiso = elements.f_isom(l_ce, P["l_ce_opt"], P["width"])
         return q, fiso
 
-    def energetics(self, n, gamma, x, g=None, w=None):
+    def energetics(self, n, gamma, x, g=None, w=None, flux_below=0.0):
         """J1, J2 (detachment fluxes split at x_split), P_cb, P_act, P_tot (Eqns 11–13).
 
         ``g`` (detachment rates at x) and ``w`` (split weights) may be passed precomputed.
@@ -127,7 +131,7 @@ class HuxleyModel:
             w = rates.split_weight(x, P["x_split"], P["sigma"])
         flux = g * n * self.grid.dxi
         j2 = ca.dot(w, flux)
-        j1 = ca.sum1(flux) - j2
+        j1 = ca.sum1(flux) - j2 + flux_below      # flux of bridges kept below the grid
         p_cb = P["c1"] * j1 + P["c2"] * j2
         p_act = P["c3"] * gamma
         return j1, j2, p_cb, p_act, p_cb + p_act
@@ -145,21 +149,24 @@ class HuxleyModel:
     def alg_expr(self):
         return self.force_balance(self.n, self.l_ce, self.l_mtc, self.xj)
 
-    def outputs_from(self, n, gamma, l_ce, l_mtc, x, g=None, w=None) -> dict:
+    def outputs_from(self, n, gamma, l_ce, l_mtc, x, g=None, w=None, moment=0.0,
+                     flux_below=0.0) -> dict:
         """Every reported quantity at one instant (MODEL.md §6–7), from the state.
 
-        ``g``, ``w``: detachment rates and split weights at ``x``, when already computed.
+        ``g``, ``w``: detachment rates and split weights at ``x``, when already computed;
+        ``moment``, ``flux_below``: force moment and detachment flux of bridges kept
+        outside the grid below it (see collocation.py).
         """
         P = self.P
         q, _ = self.activation(gamma, l_ce)
         f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
-        j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=g, w=w)
+        j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=g, w=w, flux_below=flux_below)
         return dict(
-            force=f_see, f_ce=self.ce_force(n, x), f_pee=f_pee,
+            force=f_see, f_ce=self.ce_force(n, x, moment), f_pee=f_pee,
             l_ce=l_ce, gamma=gamma, q=q, j1=j1, j2=j2,
             p_cb=p_cb, p_act=p_act, p_tot=p_tot,
-            residual=self.force_balance(n, l_ce, l_mtc, x) * P["F_max"],
+            residual=self.force_balance(n, l_ce, l_mtc, x, moment) * P["F_max"],
             n_edge=ca.fmax(ca.fabs(n[0]), ca.fabs(n[-1])),
         )
 

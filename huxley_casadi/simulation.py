@@ -90,10 +90,10 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
 
 @lru_cache(maxsize=16)
 def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
-             outputs: str = "all", iterations: int = 4) -> RadauStepper:
+             outputs: str = "all", iterations: int = 2, chord: int = 2) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
     return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs,
-                        iterations=iterations)
+                        iterations=iterations, chord=chord)
 
 
 @lru_cache(maxsize=32)
@@ -172,6 +172,7 @@ class Simulator:
         self.grid, self.sample_index = self.base_grid, self.base_index
         self.U = trial.interval_inputs(self.grid, self.pulse_width)
         self.substeps = np.ones(self.base_grid.size - 1, dtype=int)
+        self._tier = 0
         self._idas = None
         self._idas_grid = None
         self.build_time = 0.0
@@ -257,16 +258,18 @@ class Simulator:
                           f"the edge of the bond-length grid; widen x_lo/x_hi", RuntimeWarning,
                           stacklevel=3)
 
-    def _get_stepper(self, newton: str, iterations: int = 4) -> RadauStepper:
+    def _get_stepper(self, newton: str, iterations: int = 2, chord: int = 2) -> RadauStepper:
         return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton,
-                        "all", iterations)
+                        "all", iterations, chord)
 
     def _tiers(self):
-        """Steppers tried in turn: fast (4 Newton iterations), fast with 8 (for the slow
-        convergence across the kink of the one-sided SEE at its slack length), robust."""
+        """Steppers tried in turn: fast (2 Newton + 2 chord iterations), fast with 8 Newton
+        iterations (for the slow convergence across the kink of the one-sided SEE at its
+        slack length), robust (CasADi rootfinder)."""
         if self.stepper.newton == "rootfinder":
             return [self.stepper]
-        return [self.stepper, self._get_stepper("unrolled", 8), self._get_stepper("rootfinder")]
+        return [self.stepper, self._get_stepper("unrolled", 8, 0),
+                self._get_stepper("rootfinder")]
 
     def _set_substeps(self, substeps: np.ndarray):
         """Integrate base interval i in ``substeps[i]`` equal steps (outputs unchanged)."""
@@ -313,7 +316,9 @@ class Simulator:
         """Fast stepper with adaptive substeps; the robust stepper if that fails."""
         stats: dict = {"newton": self.stepper.newton}
         X0 = self.stepper.initial_state(z0, g0, params)
-        for stepper in self._tiers():
+        tiers = self._tiers()
+        # start from the tier that last succeeded for this trial
+        for stepper in tiers[min(self._tier, len(tiers) - 1):]:
             if not stepper.accepts(params):
                 stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
                 continue
@@ -330,13 +335,14 @@ class Simulator:
             nres = Y[names.index("newton_res")]
             if np.all(nres <= RESIDUAL_TOL) and np.all(Y[names.index("lag")] <= stepper.band):
                 stats["newton"] = stepper.newton
-                stats["iterations"] = stepper.iterations
+                stats["iterations"] = (stepper.iterations, stepper.chord)
+                self._tier = tiers.index(stepper)
                 break
             stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
                                  f"{int(self.substeps.sum())} steps")
         stats["steps"] = int(self.grid.size - 1)
         y0 = np.asarray(self.model.output_function(
-            np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[-1], p)).ravel()
+            np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[self.model.N + 2], p)).ravel()
         Y = np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]])
         return Y, stats
 
@@ -356,7 +362,7 @@ class Simulator:
                                                       * p[Parameters.NAMES.index("l_ce_opt")])
             l_opt = p[Parameters.NAMES.index("l_ce_opt")]
             c0 = k * z0 * l_opt - mdl.grid.x_lo
-            X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0)
+            X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0, 0, 0, 0)
             _, Y = self.traj(X0, self.Ustep, p)
             y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[3, 0], c0, p)
             Y = ca.horzcat(y0, Y)
@@ -437,7 +443,7 @@ class Simulator:
             raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
                                   f"the unrolled stepper; this run needed {stats['newton']} "
                                   f"({stats.get('fallback', '')})")
-        stepper = self._get_stepper("unrolled", stats["iterations"])
+        stepper = self._get_stepper("unrolled", *stats["iterations"])
         X0 = stepper.initial_state(z0, g0, params)
         S0 = self._initial_sensitivity(params, z0, names)
         traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)
@@ -456,7 +462,7 @@ class Simulator:
 
     def _force0(self, params, z0, g0, X0):
         y0 = self.model.output_function(np.concatenate([X0[: self.model.N], [g0]]), z0,
-                                        self.U[3, 0], X0[-1], params.to_vector())
+                                        self.U[3, 0], X0[self.model.N + 2], params.to_vector())
         return float(y0[HuxleyModel.OUTPUTS.index("force")])
 
     def _dforce0(self, params, z0, S0):
@@ -468,7 +474,7 @@ class Simulator:
                                P["l_see_slack"], P["eps_see"])
         J = ca.Function("df0", [zs, ps], [ca.jacobian(f, ca.vertcat(zs, ps))])(z0, params.to_vector())
         J = np.asarray(J).ravel()
-        dz = S0[-2]
+        dz = S0[self.model.N + 1]
         idx = [names.index(n) for n in self._theta_names]
         return J[0] * dz + J[1:][idx]
 
@@ -484,7 +490,7 @@ class Simulator:
         Jf = ca.Function("dR", [zs, ps], [ca.jacobian(R, zs), ca.jacobian(R, ps)])
         Rz, Rp = (np.asarray(v) for v in Jf(z0, params.to_vector()))
         dz = -Rp.ravel()[idx] / Rz.item()
-        S0 = np.zeros((N + 3, len(names)))
+        S0 = np.zeros((self.stepper.n_state, len(names)))
         S0[N] = [1.0 if n == "gamma_rest" else 0.0 for n in names]
         S0[N + 1] = dz
         # c0 = (s_opt / 2h) z0 − x_lo
