@@ -55,7 +55,9 @@ def main(argv=None) -> int:
     T = tr.duration
     lines = [f"# Simulation benchmark (huxley_casadi {hc.__version__}, CasADi {ca.__version__}, "
              f"Python {platform.python_version()}, {os.cpu_count()} cores)",
-             f"trial: {tr.name}, {T:.2f} s simulated, {tr.t.size} samples, animal 1", ""]
+             f"trial: {tr.name}, {T:.2f} s simulated, {tr.t.size} samples, animal 1",
+             f"load average at start: {os.getloadavg()[0]:.2f} (other work on the machine "
+             f"slows every figure below)", ""]
 
     def say(s=""):
         print(s, flush=True)
@@ -72,7 +74,7 @@ def main(argv=None) -> int:
     simulation._trajectory.cache_clear(), simulation._compiled_sens_step.cache_clear()
     simulation._sens_trajectory.cache_clear()
     t0 = time.perf_counter()
-    stepper = simulation._stepper(hc.BondGrid().n_points, 0.05, -1.0, 63, "unrolled", "all", 4)
+    stepper = simulation._stepper(hc.BondGrid().n_points, 0.05, -1.0, 63, "unrolled")
     stepper.step
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()

@@ -25,11 +25,14 @@ import numpy as np
 import huxley_casadi as hc
 from huxley_casadi import protocol
 
-WIDE = (-2.5, 6.0)                 # window of the spacing study
-REF_EXTENT = (-6.0, 10.0)          # reference of the extent study
+WIDE = (-1.0, 7.0)                 # window of the spacing study
+REF_EXTENT = (-3.0, 12.0)          # reference of the extent study
 SPACINGS = (0.1, 0.05, 0.025)
 REF_SPACING = 0.0125
-EXTENTS = ((-1.0, 3.5), (-1.5, 4.5), (-2.0, 5.0), (-2.5, 6.0))
+#: x_lo only has to lie below the kink at 0 (the reservoir keeps leaving bridges exactly):
+#: (-2, 5.5) against the default (-1, 5.5) shows it; x_hi is what matters
+EXTENTS = ((-1.0, 3.5), (-1.0, 4.5), (-1.0, 5.5), (-2.0, 5.5), (-1.0, 6.5))
+DEFAULT_EXTENT = (-1.0, 5.5)
 
 
 def trial_set(p: hc.Parameters) -> list[hc.Trial]:
@@ -48,7 +51,7 @@ def trial_set(p: hc.Parameters) -> list[hc.Trial]:
 
 def force(p, tr, dxi, extent):
     sim = hc.Simulator(tr, dxi=dxi, x_lo=extent[0], x_hi=extent[1],
-                       jit=(dxi == 0.05 and extent == (-1.0, 3.5)))
+                       jit=(dxi == 0.05 and extent == DEFAULT_EXTENT))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # edge warnings are the point here
         r = sim.run(p)
