@@ -47,7 +47,9 @@ def main(argv=None) -> int:
     try:
         rc = args.func(args)
     except UserError as e:
-        print(f"huxley-casadi {args.command}: error: {e}", file=sys.stderr)
+        msg = str(e)
+        msg = msg[len("error: "):] if msg.startswith("error: ") else msg
+        print(f"huxley-casadi {args.command}: error: {msg}", file=sys.stderr)
         return 1
     except SolverFailure as e:
         print(f"huxley-casadi {args.command}: solver failure: {e}", file=sys.stderr)

@@ -24,6 +24,7 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.optimize import lsq_linear
 
+from .cost import trial_mse
 from .errors import UserError
 from .parameters import Parameters
 from .simulation import SimulationResult, simulate
@@ -97,6 +98,19 @@ def _window(t: np.ndarray, y: np.ndarray, t0: float, t1: float, at=None):
     if tc[-1] < t1 - eps:
         tc, yc = np.append(tc, t1), np.append(yc, at(t1))
     return tc, yc
+
+
+def cycle_signal(trial: Trial, y, period: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Samples ``(t, y)`` of a signal on ``trial``'s sample times, restricted to the first
+    movement cycle ``[t0, t0 + T]`` (:func:`cycle_window`), values at its ends interpolated
+    linearly when they fall between samples: what the cycle averages and the work use.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.shape != trial.t.shape:
+        raise ValueError(f"trial {trial.name!r}: signal has shape {y.shape}, the trial's "
+                         f"times {trial.t.shape}")
+    t0, t1 = cycle_window(trial, period)
+    return _window(trial.t, y, t0, t1)
 
 
 def first_cycle(trial: Trial, period: float | None = None) -> Trial:
@@ -215,7 +229,9 @@ def cycle_features(result: SimulationResult, trial: Trial, period: float | None 
     j2 = 0.0 if bleb else mean(result.j2)
     force_ms = None
     if trial.force is not None:
-        force_ms = mean((np.asarray(result.force) - trial.force) ** 2)
+        # the summand of Eqn 14 over the cycle (cost.trial_mse: the same trapezoidal rule)
+        tc, Fc = _window(t, result.force, t0, t1)
+        force_ms = trial_mse(tc, Fc, _window(t, trial.force, t0, t1)[1])
     return CycleFeatures(trial=trial.name, period=T, j1=j1, j2=j2, gamma=mean(result.gamma),
                          work=work, mech_power=work / T, blebbistatin=bleb, mass=mass,
                          force_ms=force_ms, meta=dict(trial.meta))
@@ -233,15 +249,17 @@ def simulate_first_cycle(params: Parameters, trial: Trial, period: float | None 
 
 
 def first_cycle_features(params: Parameters, trial: Trial, period: float | None = None,
-                         method: str = "collocation", **options) -> CycleFeatures:
+                         method: str = "collocation", *, mass: float | None = None,
+                         **options) -> CycleFeatures:
     """:func:`cycle_features` of the simulated first cycle of ``trial`` with ``params``.
 
     The features do not depend on c1–c3 (they only weight the outputs), so ``params``
-    need not carry the costs.
+    need not carry the costs. ``mass`` [kg] is the bundle mass for the per-kg work
+    (default ``params.mass``, from F_max and l_CE,opt; a recording's own mass is better).
     """
     T = cycle_period(trial, period)
     result, cut = simulate_first_cycle(params, trial, T, method, **options)
-    return cycle_features(result, cut, T, mass=params.mass)
+    return cycle_features(result, cut, T, mass=params.mass if mass is None else mass)
 
 
 # -- the linear model -----------------------------------------------------------------------

@@ -363,9 +363,11 @@ class Simulator:
             l_opt = p[Parameters.NAMES.index("l_ce_opt")]
             c0 = k * z0 * l_opt - mdl.grid.x_lo
             X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0, 0, 0, 0)
-            _, Y = self.traj(X0, self.Ustep, p)
+            # the SX trajectory (a compiled one has no derivatives)
+            traj = _trajectory(self.stepper, self.grid.size - 1, False)
+            _, Y = traj(X0, self.Ustep, p)
             y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[3, 0], c0, p)
-            Y = ca.horzcat(y0, Y)
+            Y = ca.horzcat(y0, Y[: len(HuxleyModel.OUTPUTS), :])
         else:
             if self._idas is None:
                 self._build_idas(params)

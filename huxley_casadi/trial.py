@@ -124,8 +124,13 @@ class Trial:
     def length_spline(self) -> interpolate.PPoly:
         """C² cubic interpolation of l_MTC(t) as a piecewise polynomial (knots at samples)."""
         if self.smooth_length:
-            spl = interpolate.make_smoothing_spline(self.t, self.l_mtc)
-            return interpolate.PPoly.from_spline(spl)
+            # fit the deviation from the mean: on the raw lengths (≈ 8 mm carrying a 0.25-mm
+            # movement) the GCV choice of λ flattens the movement (measured: 0.3 mm off)
+            mu = float(np.mean(self.l_mtc))
+            spl = interpolate.make_smoothing_spline(self.t, self.l_mtc - mu)
+            pp = interpolate.PPoly.from_spline(spl)
+            pp.c[-1] += mu
+            return pp
         return interpolate.CubicSpline(self.t, self.l_mtc, bc_type="not-a-knot")
 
     def time_grid(self, pulse_width: float) -> tuple[np.ndarray, np.ndarray]:

@@ -164,3 +164,25 @@ def test_grid_refinement_converges_with_observed_order():
     assert np.all(np.diff(err) < 0), err
     assert np.all(order > 1.5), order
     assert err[2] < 1e-3      # the default spacing meets the 0.1 % F_max target
+
+
+def test_symbolic_outputs_give_the_same_force_and_derivatives():
+    """The MX graph of a collocation run (for users building their own NLPs) matches the
+    numeric run and the compiled sensitivities."""
+    import casadi as ca
+
+    tr = sinusoid_trial(P1, 0.1e-3, 4.0, 4, "con", duration=0.05)   # short: AD in the VM
+    sim = hc.Simulator(tr)
+    r = sim.run(P1)
+    f_sens, J = sim.sensitivities(P1, hc.DYNAMIC)
+    theta = ca.MX.sym("theta")
+    i = hc.Parameters.NAMES.index("tau_act")
+    pv = P1.to_vector()
+    p = ca.vertcat(*[theta if k == i else pv[k] for k in range(pv.size)])
+    Y = sim.symbolic_outputs(p, P1)
+    force = Y[hc.model.HuxleyModel.OUTPUTS.index("force"), :].T
+    F = ca.Function("F", [theta], [force, ca.jacobian(force, theta)])
+    f_sym, dF = (np.asarray(v).ravel() for v in F(P1.tau_act))
+    assert np.allclose(f_sym, r.force, rtol=0, atol=1e-12 * P1.F_max)
+    j = hc.DYNAMIC.index("tau_act")
+    assert np.allclose(dF, J[:, j], rtol=0, atol=1e-9 * np.max(np.abs(J[:, j])))

@@ -49,3 +49,23 @@ def test_stimulus_and_time_grid():
     mid = 0.5 * (grid[:-1] + grid[1:])
     inside = (mid > 0.01) & (mid < 0.0163) | (mid > 0.05) & (mid < 0.054)
     assert np.array_equal(U[0] == 1, inside)
+
+
+def test_smoothing_spline_keeps_a_quantised_movement():
+    """Recorded lengths are 12-bit quantised over ±2 mm (EXPERIMENT.md); the smoothing spline
+    must keep the movement and its velocity, not flatten them."""
+    fs = 2000.0
+    tt = np.arange(int(1.1 * fs) + 1) / fs
+    l0, A, f = 7.97e-3, 0.25e-3, 2.0
+    exact = l0 + A * np.cos(2 * np.pi * f * tt)
+    lsb = 4e-3 / 4096
+    rec = l0 + np.round((exact - l0) / lsb) * lsb
+    tr = hc.Trial(t=tt, l_mtc=rec, name="quantised", smooth_length=True)
+    s = tr.length_spline
+    assert np.max(np.abs(s(tt) - exact)) < 5e-6                 # < 2 % of the amplitude
+    v_exact = -A * 2 * np.pi * f * np.sin(2 * np.pi * f * tt)
+    inner = slice(50, -50)
+    assert np.sqrt(np.mean((s(tt, 1) - v_exact)[inner] ** 2)) < 0.03 * np.max(np.abs(v_exact))
+    # a constant length stays constant
+    flat = hc.Trial(t=tt, l_mtc=np.full_like(tt, l0), name="flat", smooth_length=True)
+    assert np.allclose(flat.length_spline(tt), l0, rtol=0, atol=1e-12)
