@@ -3,8 +3,8 @@
 CasADi's own ``jit`` option recompiles in every process; a collocation step takes gcc a
 few seconds and its sensitivity step tens of seconds, so we generate the C code once,
 compile it into a cache directory keyed by a hash of the code and the flags, and load it
-with ``casadi.external``. Compilation writes to a temporary name and renames (atomic), so
-parallel processes can share the cache.
+with ``casadi.external``. Compilation holds a lock per key and writes to a temporary name
+that it renames (atomic), so parallel processes share the cache and compile once.
 
 The cache directory is ``$HUXLEY_CASADI_CACHE`` or ``~/.cache/huxley_casadi``. Without a
 C compiler the function is returned as it is (CasADi's virtual machine: correct, slower)
@@ -12,6 +12,7 @@ and a warning says so once.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import shutil
@@ -56,18 +57,27 @@ def compiled(fun: ca.Function, flags=DEFAULT_FLAGS) -> ca.Function:
         cg.generate(str(Path(tmp)) + os.sep)
         code = src.read_text()
     key = hashlib.sha1((code + " ".join(flags) + ca.__version__).encode()).hexdigest()[:16]
-    so = cache_dir() / f"{name}_{key}.so"
+    d = cache_dir()
+    so = d / f"{name}_{key}.so"
     if not so.exists():
-        d = cache_dir()
-        c_file = d / f"{name}_{key}.{os.getpid()}.c"
-        tmp_so = d / f"{name}_{key}.{os.getpid()}.so.tmp"
-        c_file.write_text(code)
-        try:
-            subprocess.run([cc, *flags, str(c_file), "-o", str(tmp_so), "-lm"], check=True,
-                           capture_output=True, text=True)
-        except subprocess.CalledProcessError as e:
-            raise RuntimeError(f"compiling {name} failed: {e.stderr.strip()[:500]}") from None
-        finally:
-            c_file.unlink(missing_ok=True)
-        os.replace(tmp_so, so)
+        # one compiler per key: parallel processes (multi-start workers) wait for it
+        with open(d / f"{name}_{key}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not so.exists():
+                _compile(cc, flags, code, name, key, so)
     return ca.external(name, str(so))
+
+
+def _compile(cc, flags, code: str, name: str, key: str, so: Path) -> None:
+    d = so.parent
+    c_file = d / f"{name}_{key}.{os.getpid()}.c"
+    tmp_so = d / f"{name}_{key}.{os.getpid()}.so.tmp"
+    c_file.write_text(code)
+    try:
+        subprocess.run([cc, *flags, str(c_file), "-o", str(tmp_so), "-lm"], check=True,
+                       capture_output=True, text=True)
+    except subprocess.CalledProcessError as e:
+        raise RuntimeError(f"compiling {name} failed: {e.stderr.strip()[:500]}") from None
+    finally:
+        c_file.unlink(missing_ok=True)
+    os.replace(tmp_so, so)

@@ -445,7 +445,9 @@ class Simulator:
             raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
                                   f"the unrolled stepper; this run needed {stats['newton']} "
                                   f"({stats.get('fallback', '')})")
-        stepper = self._get_stepper("unrolled", *stats["iterations"])
+        # the force-only stepper: the energetics outputs are neither needed nor differentiated
+        stepper = _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
+                           "force", *stats["iterations"])
         X0 = stepper.initial_state(z0, g0, params)
         S0 = self._initial_sensitivity(params, z0, names)
         traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)

@@ -36,17 +36,13 @@ DEFAULT_EXTENT = (-1.0, 5.5)
 
 
 def trial_set(p: hc.Parameters) -> list[hc.Trial]:
-    """One trial of every type of the protocol, the most demanding ones."""
-    fl = {t.name: t for t in protocol.force_length_trials(p)}
-    ff = {t.name: t for t in protocol.force_frequency_trials(p)}
-    sn = {t.name: t for t in protocol.sinusoid_trials(p)}
-    met = {t.name: t for t in protocol.metabolic_trials(p, repeat=False)}
-    names_fl = [n for n in fl if "-1.00mm" in n or "+0.75mm" in n]
-    names_ff = [n for n in ff if n.endswith("150Hz")]
-    names_sn = [n for n in sn if any(k in n for k in ("0.10mm_4Hz", "0.50mm_3Hz", "0.25mm_0.5Hz"))]
-    names_met = [n for n in met if "0.25mm_2Hz" in n and "bleb" not in n]
-    out = [fl[n] for n in names_fl] + [ff[n] for n in names_ff] + [sn[n] for n in names_sn]
-    return out + [met[n] for n in names_met]
+    """The most demanding trial of every type of the protocol: force–length at −1 mm (slack
+    SEE at rest: the fastest CE motion), force–frequency at 150 Hz, the fastest eccentric
+    and the smallest concentric sinusoid, and an eccentric metabolic trial."""
+    trials = {t.name: t for t in protocol.protocol_trials(p, repeat=False)}
+    names = ("fl_-1.00mm", "ff_150Hz", "sin_0.50mm_3Hz_ecc", "sin_0.10mm_4Hz_con",
+             "met_0.25mm_2Hz_ecc")
+    return [trials[n] for n in names]
 
 
 def force(p, tr, dxi, extent):
