@@ -73,3 +73,30 @@ def simulate_scipy(P, trial, dxi=0.05, rtol=1e-6, atol=1e-9, x_lo=-1.0, x_hi=3.5
             force[j] = elements.see_force(lm - l_ce_of(n, lm), P.F_max, P.l_see_slack, P.eps_see)
         y = sol.y[:, -1]
     return force, {"n_states": N + 1, "nfev": nfev}
+
+
+def main(argv=None) -> int:
+    """Run the baseline on the benchmark trial and print its wall time."""
+    import argparse
+    import time
+
+    import huxley_casadi as hc
+    from benchmark_simulation import bench_trial
+
+    ap = argparse.ArgumentParser(description="The scipy solve_ivp baseline of the benchmark "
+                                             "(1 s sinusoid, 0.5 mm, 2 Hz, virtual animal 1).")
+    ap.add_argument("--rtol", type=float, default=1e-6, help="solve_ivp rtol (default: %(default)s)")
+    args = ap.parse_args(argv)
+    p = hc.Parameters.virtual_animal(1)
+    t0 = time.perf_counter()
+    force, info = simulate_scipy(p, bench_trial(p), rtol=args.rtol)
+    print(f"scipy baseline: {time.perf_counter() - t0:.1f} s wall, {info}")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    sys.exit(main())

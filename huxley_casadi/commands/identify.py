@@ -1,0 +1,176 @@
+"""``huxley-casadi identify``: per-animal identification (MODEL.md §8 steps 1–2).
+
+Writes ``DIR/animal_K.json`` (keys ``animal, static, dynamic, rmse_rel, starts, fim,
+provenance`` and the details of both stages), ``DIR/animal_K_static.csv`` and
+``DIR/animal_K_dynamic.csv`` (rows like the article's Tables 2 and 3),
+``DIR/animal_K_starts.csv`` (every start: stage, round, status, iterations, cost), and
+keeps ``DIR/animal_K.checkpoint.json`` so that rerunning the same command resumes.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+STATIC_UNITS = {"F_max": "N", "l_ce_opt": "m", "l_see_slack": "m", "eps_pee": "1"}
+DYNAMIC_UNITS = {"f1": "1/s", "g2": "1/s", "g3": "1/s", "tau_act": "s", "tau_deact": "s",
+                 "kappa": "1"}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, metavar="FILE",
+                   help="HDF5 recording (docs/data_format.md), e.g. data/virtual_lab.h5")
+    p.add_argument("--animal", required=True, metavar="K", help="animal id in the file")
+    p.add_argument("--starts", type=int, default=4, metavar="N",
+                   help="starts of the dynamic fit, seeded Sobol points (default: %(default)s)")
+    p.add_argument("--static-starts", type=int, default=4, metavar="N",
+                   help="starts of the static fit (default: %(default)s)")
+    p.add_argument("--out", default="results/identification", metavar="DIR",
+                   help="output directory (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=2, metavar="W",
+                   help="worker processes for the starts; 1 runs them in this process "
+                        "(default: %(default)s)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the starts on a dask.distributed scheduler at ADDRESS "
+                        "(needs the [distributed] extra) instead of local processes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts (default: %(default)s)")
+    p.add_argument("--max-rounds", type=int, default=4,
+                   help="largest number of static/dynamic rounds (default: %(default)s)")
+    p.add_argument("--static-rtol", type=float, default=1e-3,
+                   help="stop the rounds when no static parameter moved by more than this "
+                        "relative amount [-] (default: %(default)s)")
+    p.add_argument("--max-iter", type=int, default=None,
+                   help="IPOPT iteration limit per start (default: 100)")
+    p.add_argument("--fresh", action="store_true",
+                   help="ignore (and overwrite) an existing checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "identify", help="identify one animal's static and dynamic parameters",
+        description="Fit the static parameters (F_max [N], l_ce_opt [m], l_see_slack [m], "
+                    "eps_pee) to the force-length trials and the dynamic ones (f1, g2, g3 [1/s], "
+                    "tau_act, tau_deact [s], kappa) to the sinusoid and force-frequency trials "
+                    "(RMSE_rel, MODEL.md Eqn 14) as IPOPT problems, multi-start, alternating "
+                    "the two stages until the static values settle. Shows progress; writes a "
+                    "checkpoint after every start (rerun to resume; Ctrl-C keeps finished starts).")
+    add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _find_animal(animals: dict, key: str, path):
+    from ..errors import UserError
+
+    for k, a in animals.items():
+        if str(k) == str(key):
+            return a
+    raise UserError(f"{path}: no animal {key!r} (animals: {', '.join(map(str, animals))})")
+
+
+def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
+             seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
+             progress=True, stream=None) -> dict:
+    """Identify one animal of the recording ``data`` and write the result files in ``out``.
+
+    Returns the result dict (the content of ``animal_K.json``).
+    """
+    from .. import io
+    from ..errors import UserError
+    from ..identification import Checkpoint, provenance, write_csv, write_json
+    from problems import dynamic as dynamic_problem
+
+    t0 = time.perf_counter()
+    if starts < 1 or static_starts < 1:
+        raise UserError(f"--starts {starts} / --static-starts {static_starts}: need at least 1")
+    if workers < 1:
+        raise UserError(f"--workers {workers}: need at least 1")
+    animals = io.load_animals(data)
+    a = _find_animal(animals, animal, data)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"animal_{a.id}"
+    ck_path = out / f"{stem}.checkpoint.json"
+    if fresh and ck_path.exists():
+        ck_path.unlink()
+    ckpt = Checkpoint(ck_path)
+    ipopt = {"max_iter": int(max_iter)} if max_iter else {}
+    res = dynamic_problem.identify_animal(
+        a.trials, a.fibre_length_rest, animal=a.id, n_starts=starts,
+        n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
+        checkpoint=ckpt, max_rounds=max_rounds, static_rtol=static_rtol, ipopt=ipopt,
+        progress=progress, stream=stream)
+    d = res.to_dict()
+    d["provenance"] = provenance(
+        dict(data=str(data), animal=str(a.id), starts=starts, static_starts=static_starts,
+             workers=workers, scheduler=scheduler, max_rounds=max_rounds,
+             static_rtol=static_rtol, ipopt=ipopt, start_method="sobol (scrambled)",
+             simulation_method="collocation"),
+        seeds=dict(static=seed, dynamic=seed + 1), wall_time=time.perf_counter() - t0,
+        checkpoint=str(ck_path), units={**STATIC_UNITS, **DYNAMIC_UNITS, "rmse_rel": "% of F_max"})
+    write_json(out / f"{stem}.json", d)
+    P = res.params
+    write_csv(out / f"{stem}_static.csv",
+              ["animal"] + [f"{n} [{u}]" for n, u in STATIC_UNITS.items()] + ["RMSE [% F_max]"],
+              [[a.id] + [getattr(P, n) for n in STATIC_UNITS] + [res.static_rmse_fmax]])
+    write_csv(out / f"{stem}_dynamic.csv",
+              ["animal"] + [f"{n} [{u}]" for n, u in DYNAMIC_UNITS.items()] + ["RMSE_rel [%]"],
+              [[a.id] + [getattr(P, n) for n in DYNAMIC_UNITS] + [res.rmse_rel]])
+    rows = []
+    for fr in res.fits:
+        for s in fr.starts:
+            rows.append([fr.label, s.index + 1, s.status, "failed" if s.failed else
+                         ("flagged" if s.flagged else "ok"), s.iterations, s.cost, s.rmse,
+                         s.n_eval, s.wall_time])
+    write_csv(out / f"{stem}_starts.csv",
+              ["fit", "start", "ipopt_status", "state", "iterations", "cost", "rmse", "evaluations",
+               "wall_time [s]"], rows)
+    if progress:
+        print(summary(d), file=stream or sys.stderr, flush=True)
+    return d
+
+
+def summary(d: dict) -> str:
+    lines = [f"animal {d['animal']}: RMSE_rel {d['rmse_rel']:.3f} % (dynamic), static RMSE "
+             f"{d['static_rmse']:.3f} % F_max, {d['provenance']['wall_time']:.0f} s"]
+    lines.append("  static:  " + ", ".join(f"{k} = {v:.5g}" for k, v in d["static"].items()))
+    lines.append("  dynamic: " + ", ".join(f"{k} = {v:.4g}" for k, v in d["dynamic"].items()))
+    nf = sum(s["failed"] for s in d["starts"])
+    lines.append(f"  dynamic starts: {len(d['starts'])}, failed {nf}: " + "; ".join(
+        f"{s['index'] + 1}: {s['status']} ({s['iterations']} it, RMSE {s['rmse_rel'] if s['rmse_rel'] is not None else float('nan'):.3f} %)"
+        for s in d["starts"]))
+    fim = d.get("fim")
+    if fim:
+        for w in fim["weak_directions"]:
+            lines.append(f"  weak direction: {w['combination']} (s.e. {w['se']:.3g})")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    identify(args.data, args.animal, args.out, starts=args.starts,
+             static_starts=args.static_starts, workers=args.workers, scheduler=args.scheduler,
+             seed=args.seed, max_rounds=args.max_rounds, static_rtol=args.static_rtol,
+             max_iter=args.max_iter, fresh=args.fresh, progress=not args.quiet)
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point of ``scripts/identify_animal.py`` (same options, exit codes of the CLI)."""
+    from ..errors import SolverFailure, UserError
+
+    p = argparse.ArgumentParser(prog="identify_animal.py", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except UserError as e:
+        print(f"identify_animal.py: error: {e}", file=sys.stderr)
+        return 1
+    except SolverFailure as e:
+        print(f"identify_animal.py: solver failure: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("identify_animal.py: interrupted; finished starts are in the checkpoint",
+              file=sys.stderr)
+        return 130

@@ -1,0 +1,176 @@
+"""Cross-validation of the dynamic fits (MODEL.md §8; the article's Table 4).
+
+Each animal's dynamic trials (sinusoid and force–frequency) are simulated with every
+animal's dynamic parameters; the morphology — the static parameters, and F_max in the
+Eqn 14 normalisation — stays the target animal's. Entry ``[i, j]`` of the matrix is the
+RMSE_rel [%] of animal ``i``'s data predicted with animal ``j``'s dynamic parameters; the
+diagonal is each animal's own fit. ::
+
+    fits = load_fits("results/identification")         # animal → Parameters
+    cv = crossval_matrix(trials_by_animal, fits, workers=2)
+    write(cv, "results/crossval")                      # CSV, JSON and heatmap
+"""
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from huxley_casadi.cost import Eqn14Residual
+from huxley_casadi.errors import UserError
+from huxley_casadi.identification import jsonable, provenance, simulator, write_csv, write_json
+from huxley_casadi.parameters import DYNAMIC, Parameters
+from huxley_casadi.simulation import SimulationError
+from huxley_casadi.trial import Trial
+
+from .dynamic import dynamic_trials
+
+
+@dataclass
+class CrossValidation:
+    """The matrix (rows: data of animal i; columns: dynamic parameters of animal j)."""
+
+    animals: list
+    matrix: np.ndarray
+    failures: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+
+    @property
+    def off_diagonal(self) -> np.ndarray:
+        m = self.matrix
+        return m[~np.eye(len(m), dtype=bool)]
+
+    @property
+    def mean(self) -> float:
+        v = self.off_diagonal
+        return float(np.nanmean(v)) if v.size else math.nan
+
+    @property
+    def sd(self) -> float:
+        v = self.off_diagonal
+        return float(np.nanstd(v, ddof=1)) if v.size > 1 else math.nan
+
+    def to_dict(self) -> dict:
+        return jsonable(dict(animals=[str(a) for a in self.animals], matrix=self.matrix,
+                             rows="data of animal", columns="dynamic parameters of animal",
+                             off_diagonal_mean=self.mean, off_diagonal_sd=self.sd,
+                             diagonal=np.diag(self.matrix), failures=self.failures,
+                             wall_time=self.wall_time, unit="% of the target animal's F_max"))
+
+
+def load_fits(directory) -> dict:
+    """animal id (str) → :class:`Parameters` from the ``animal_*.json`` files of ``directory``."""
+    d = Path(directory)
+    files = sorted(d.glob("animal_*.json"))
+    files = [f for f in files if not f.name.endswith(".checkpoint.json")]
+    if not files:
+        raise UserError(f"{d}: no animal_*.json identification results")
+    out = {}
+    for f in files:
+        try:
+            res = json.loads(f.read_text())
+            out[str(res["animal"])] = Parameters.from_dict(res["parameters"])
+        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+            raise UserError(f"{f}: not an identification result ({e})") from None
+    return out
+
+
+def _row(target, trials: Sequence[Trial], own: Parameters, sources: list, dyn: list[dict]):
+    """RMSE_rel of one animal's data with each source's dynamic parameters."""
+    dyn_trials = dynamic_trials(trials, f"animal {target}")
+    sims = [simulator(tr, "collocation", own.pulse_width) for tr in dyn_trials]
+    res = Eqn14Residual([tr.t for tr in dyn_trials], [tr.force for tr in dyn_trials], own.F_max)
+    row, fails = [], []
+    for src, values in zip(sources, dyn):
+        P = own.replace(**values)
+        try:
+            row.append(res.rmse([sim.run(P).force for sim in sims]))
+        except SimulationError as e:
+            row.append(math.nan)
+            fails.append(f"data of animal {target}, parameters of animal {src}: {e}")
+    return row, fails
+
+
+def crossval_matrix(trials: Mapping, fits: Mapping, *, workers: int = 1) -> CrossValidation:
+    """The cross-validation matrix.
+
+    Parameters
+    ----------
+    trials : animal id → its trials (only the dynamic ones are used).
+    fits : animal id → its identified :class:`Parameters` (same keys, compared as str).
+    workers : processes (one row per task; ``spawn``).
+    """
+    t0 = time.perf_counter()
+    tr = {str(k): v for k, v in trials.items()}
+    fp = {str(k): v for k, v in fits.items()}
+    animals = [a for a in fp if a in tr]
+    missing = sorted(set(fp) ^ set(tr))
+    if len(animals) < 2:
+        raise UserError(f"cross-validation needs at least 2 animals with data and a fit "
+                        f"(have {', '.join(animals) or 'none'}; unmatched: {', '.join(missing)})")
+    dyn = [{n: getattr(fp[a], n) for n in DYNAMIC} for a in animals]
+    jobs = [(a, tr[a], fp[a], animals, dyn) for a in animals]
+    if workers > 1:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+            rows = list(pool.map(_row_task, jobs))
+    else:
+        rows = [_row_task(j) for j in jobs]
+    m = np.array([r for r, _ in rows])
+    fails = [f for _, fs in rows for f in fs]
+    return CrossValidation(animals=animals, matrix=m, failures=fails,
+                           wall_time=time.perf_counter() - t0)
+
+
+def _row_task(job):
+    return _row(*job)
+
+
+def heatmap(cv: CrossValidation, path) -> Path:
+    """The matrix as a heatmap figure (PNG/PDF by suffix)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(cv.animals)
+    fig, ax = plt.subplots(figsize=(1.0 + 0.6 * n, 0.8 + 0.55 * n))
+    im = ax.imshow(cv.matrix, cmap="viridis")
+    ax.set_xticks(range(n), cv.animals)
+    ax.set_yticks(range(n), cv.animals)
+    ax.set_xlabel("dynamic parameters of animal")
+    ax.set_ylabel("data of animal")
+    ax.set_title(f"Cross-validation RMSE_rel [% F_max]\noff-diagonal {cv.mean:.1f} ± {cv.sd:.1f} %")
+    vmax = np.nanmax(cv.matrix) if np.isfinite(cv.matrix).any() else 1.0
+    for i in range(n):
+        for j in range(n):
+            v = cv.matrix[i, j]
+            ax.text(j, i, "–" if not np.isfinite(v) else f"{v:.1f}", ha="center", va="center",
+                    fontsize=8, color="white" if np.isfinite(v) and v < 0.6 * vmax else "black")
+    fig.colorbar(im, ax=ax, label="RMSE_rel [%]")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def write(cv: CrossValidation, out, options: dict | None = None) -> dict[str, Path]:
+    """``crossval.csv`` (the matrix, Table 4 layout), ``crossval.json``, ``crossval.png``."""
+    out = Path(out)
+    rows = [[a] + list(cv.matrix[i]) for i, a in enumerate(cv.animals)]
+    paths = {
+        "csv": write_csv(out / "crossval.csv", ["data \\ parameters"] + cv.animals, rows),
+        "json": write_json(out / "crossval.json",
+                           {**cv.to_dict(), "provenance": provenance(options or {})}),
+        "figure": heatmap(cv, out / "crossval.png"),
+    }
+    return paths

@@ -1,0 +1,200 @@
+"""Stage 2 of MODEL.md §8 (the dynamic parameters), and the per-animal procedure.
+
+Stage 2 fits ``f1, g2, g3, tau_act, tau_deact, kappa`` to all sinusoidal and
+force–frequency trials of one animal at once, minimising RMSE_rel (Eqn 14, normalised by
+the animal's static F_max), as one IPOPT NLP over all trials (single shooting with exact
+sensitivities, see :mod:`huxley_casadi.identification`), from several seeded Sobol
+starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
+
+:func:`identify_animal` runs the whole of MODEL.md §8 steps 1–2 for one animal:
+
+1. stage 1 (:mod:`problems.static`) with the dynamic parameters at a literature prior
+   (:data:`PRIOR`, the geometric mean of the article's Table 3);
+2. stage 2 from ``n_starts`` starts with those static values;
+3. stage 1 again, with the dynamic estimate (the force–length plateau depends on τ_act,
+   τ_deact and κ: a 100-Hz tetanus of 4-ms pulses reaches q ≈ 0.9, not 1), warm-started;
+   when no static parameter moved by more than ``static_rtol`` the procedure stops,
+   otherwise stage 2 is re-solved from the previous optimum (one start) and 3 repeats,
+   at most ``max_rounds`` times.
+
+Every stage's starts go through one :class:`~huxley_casadi.identification.Checkpoint`,
+so a rerun of the same call resumes where it stopped.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from huxley_casadi.cost import Eqn14Residual
+from huxley_casadi.errors import UserError
+from huxley_casadi.identification import (DYNAMIC_BOUNDS, DYNAMIC_START_BOX, Checkpoint,
+                                          FitResult, LeastSquaresProblem, ParameterSpace, fit,
+                                          jsonable, sample_starts)
+from huxley_casadi.parameter_sets import lemaire2025
+from huxley_casadi.parameters import DYNAMIC, STATIC, Parameters
+from huxley_casadi.trial import Trial
+
+from . import static as static_problem
+
+#: trial kinds of the dynamic fit (MODEL.md §8 step 2)
+KINDS = ("force_frequency", "sinusoid")
+#: the sensitivities of the dynamic fit (one fixed tuple: compiled once)
+SENS_NAMES = DYNAMIC
+#: literature prior for the dynamic parameters: geometric mean of Table 3 over the animals
+PRIOR = {n: float(np.exp(np.mean([np.log(row[j]) for row in lemaire2025.TABLE3.values()])))
+         for j, n in enumerate(DYNAMIC)}
+
+
+def dynamic_trials(trials: Sequence[Trial], where: str = "") -> list[Trial]:
+    dyn = [tr for tr in trials if tr.kind in KINDS]
+    if not dyn:
+        raise UserError(f"{where}: no sinusoid or force_frequency trials for the dynamic fit")
+    for tr in dyn:
+        if tr.force is None:
+            raise UserError(f"{where}: trial {tr.name!r}: field 'force' missing (needed for the fit)")
+    return dyn
+
+
+def prepare(trials: Sequence[Trial], base: Parameters, *, animal="?", round_: int = 1,
+            bounds: dict | None = None, ipopt: dict | None = None) -> LeastSquaresProblem:
+    """The dynamic problem of one animal: Eqn 14 over its sinusoid and force–frequency
+    trials, normalised by ``base.F_max`` (the static estimate)."""
+    dyn = dynamic_trials(trials, f"animal {animal}")
+    residual = Eqn14Residual([tr.t for tr in dyn], [tr.force for tr in dyn], base.F_max)
+    space = ParameterSpace.from_bounds(bounds or DYNAMIC_BOUNDS)
+    return LeastSquaresProblem(label=f"animal {animal} dynamic, round {round_}", trials=dyn,
+                               residual=residual, base=base, space=space,
+                               sens_names=SENS_NAMES, ipopt=dict(ipopt or {}))
+
+
+def starts(problem: LeastSquaresProblem, n: int, seed: int, previous: dict | None = None,
+           box: dict | None = None) -> np.ndarray:
+    """``previous`` alone (a warm start), or ``n`` seeded Sobol points in the start box."""
+    sp = problem.space
+    if previous is not None:
+        return sp.to_z(sp.clip(previous))[None, :]
+    return sample_starts(sp, n, seed, box=box or DYNAMIC_START_BOX)
+
+
+# ---------------------------------------------------------------------------------------
+# the per-animal procedure
+# ---------------------------------------------------------------------------------------
+@dataclass
+class AnimalFit:
+    """Both stages of one animal, with the rounds of the static/dynamic alternation."""
+
+    animal: object
+    params: Parameters
+    static: FitResult
+    dynamic: FitResult
+    rounds: list[dict] = field(default_factory=list)
+    multistart: list = field(default_factory=list)   # the first dynamic round's starts
+    fits: list = field(default_factory=list)         # every stage fit, in order
+    options: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+    static_rmse_fmax: float = math.nan     # static RMSE in % of the fitted F_max
+
+    @property
+    def rmse_rel(self) -> float:
+        return self.dynamic.rmse
+
+    def to_dict(self) -> dict:
+        """The result file's content (issue 4 §3 keys; provenance added by the caller)."""
+        return jsonable(dict(
+            animal=self.animal,
+            static={n: getattr(self.params, n) for n in STATIC},
+            dynamic={n: getattr(self.params, n) for n in DYNAMIC},
+            rmse_rel=self.rmse_rel,
+            static_rmse=self.static_rmse_fmax,
+            starts=[dict(index=s.index, cost=s.cost, rmse_rel=s.rmse, status=s.status,
+                         success=s.success, accepted=s.accepted, flagged=s.flagged,
+                         failed=s.failed, iterations=s.iterations, wall_time=s.wall_time,
+                         message=s.message, start=s.start, values=s.values)
+                    for s in (self.multistart or self.dynamic.starts)],
+            fim=self.dynamic.identifiability.to_dict() if self.dynamic.identifiability else None,
+            static_fim=self.static.identifiability.to_dict() if self.static.identifiability else None,
+            parameters=self.params.to_dict(),
+            rounds=self.rounds,
+            stage1=self.static.to_dict(),
+            stage2=self.dynamic.to_dict(),
+            wall_time=self.wall_time,
+        ))
+
+
+def _max_rel_change(a: dict, b: dict) -> float:
+    return max(abs(a[n] / b[n] - 1.0) for n in a)
+
+
+def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal="?",
+                    base: Parameters | None = None, n_starts: int = 4, n_static_starts: int = 4,
+                    seed: int = 0, workers: int = 1, scheduler: str | None = None,
+                    checkpoint: Checkpoint | None = None, max_rounds: int = 4,
+                    static_rtol: float = 1e-3, prior: dict | None = None,
+                    ipopt: dict | None = None, progress: bool = False, stream=None) -> AnimalFit:
+    """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
+
+    Parameters
+    ----------
+    trials : the animal's trials (force_length for stage 1; sinusoid and force_frequency
+        for stage 2; others are ignored).
+    fibre_length_rest : [m], bounds l_ce_opt to 0.9–1.1 × it.
+    base : the fixed parameter values (default: MODEL.md §9, ``Parameters()``).
+    n_starts, n_static_starts : starts of stage 2 (first round) and of stage 1 (first
+        round); later rounds are warm-started from the previous optimum.
+    seed : seeds the Sobol starts (stage 1 uses ``seed``, stage 2 ``seed + 1``).
+    workers, scheduler : processes for the starts, or a Dask scheduler address.
+    checkpoint : finished starts are read from and written to it.
+    max_rounds, static_rtol : the stage 1 / stage 2 alternation.
+    prior : the dynamic values stage 1 first assumes (default :data:`PRIOR`).
+    """
+    t0 = time.perf_counter()
+    base = base or Parameters()
+    dyn = dict(prior or PRIOR)
+    ckpt = checkpoint or Checkpoint(None)
+    opts = dict(n_starts=n_starts, n_static_starts=n_static_starts, seed=seed,
+                max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn, ipopt=ipopt or {})
+    rounds: list[dict] = []
+    static_vals = None
+    sfit = dfit = None
+    multistart = None
+    fits: list[FitResult] = []
+    kw = dict(workers=workers, scheduler=scheduler, checkpoint=ckpt, progress=progress,
+              stream=stream)
+    for k in range(1, max_rounds + 1):
+        # stage 1 with the current dynamic values
+        sb = base.replace(**dyn)
+        sp = static_problem.prepare(trials, fibre_length_rest, sb, animal=animal, round_=k,
+                                    ipopt=ipopt)
+        z_s = static_problem.starts(sp, fibre_length_rest, n_static_starts if k == 1 else 1,
+                                    seed, previous=static_vals)
+        sfit = fit(sp, z_s, **kw)
+        fits.append(sfit)
+        new_static = {n: sfit.values[n] for n in STATIC}
+        change = math.inf if static_vals is None else _max_rel_change(new_static, static_vals)
+        static_vals = new_static
+        rounds.append(dict(round=k, stage="static", values=new_static, rmse=sfit.rmse,
+                           max_rel_change=change, wall_time=sfit.wall_time))
+        if dfit is not None and change <= static_rtol:
+            break
+        # stage 2 with those static values
+        db = sfit.params
+        dp = prepare(trials, db, animal=animal, round_=k, ipopt=ipopt)
+        z_d = starts(dp, n_starts, seed + 1, previous=None if dfit is None else dfit.values)
+        dfit = fit(dp, z_d, **kw)
+        fits.append(dfit)
+        if multistart is None:
+            multistart = dfit.starts
+        dyn = {n: dfit.values[n] for n in DYNAMIC}
+        rounds.append(dict(round=k, stage="dynamic", values=dyn, rmse_rel=dfit.rmse,
+                           wall_time=dfit.wall_time))
+    # the last static round moved by at most static_rtol: its values stand, with the
+    # dynamic values fitted under the previous (practically equal) ones
+    params = sfit.params.replace(**dyn)
+    return AnimalFit(animal=animal, params=params, static=sfit, dynamic=dfit, rounds=rounds,
+                     multistart=multistart, fits=fits, options=opts, wall_time=time.perf_counter() - t0,
+                     static_rmse_fmax=static_problem.rmse_percent_fmax(
+                         sfit.rmse, sp.residual.F_ref, params.F_max))

@@ -1,0 +1,352 @@
+"""Identification: scaling, starts, the NLP (gradient, recovery, constraints), failed
+starts, checkpoints, parallel starts, identifiability, and the scripts."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import huxley_casadi as hc
+from huxley_casadi import identification as idf
+from huxley_casadi.cost import Eqn14Residual
+from huxley_casadi.errors import SolverFailure
+from huxley_casadi.simulation import SimulationError
+from problems import dynamic as dynamic_problem
+from problems import static as static_problem
+
+from conftest import isometric_trial, sinusoid_trial
+
+ROOT = Path(__file__).resolve().parents[1]
+NOISE = 0.003          # force noise SD as a fraction of F_max (EXPERIMENT.md)
+
+
+def _measured(P, trials, noise=0.0, seed=0, kind=None):
+    """The trials with forces simulated with P, plus seeded white noise of noise·F_max."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for tr in trials:
+        F = idf.simulator(tr, "collocation", P.pulse_width).run(P).force
+        F = F + rng.normal(0.0, noise * P.F_max, F.size) if noise else F
+        out.append(hc.Trial(t=tr.t, l_mtc=tr.l_mtc, pulse_times=tr.pulse_times, force=F,
+                            name=tr.name, kind=kind or tr.kind, meta=tr.meta))
+    return out
+
+
+@pytest.fixture(scope="module")
+def truth():
+    return hc.Parameters.virtual_animal(1)
+
+
+@pytest.fixture(scope="module")
+def dyn_trials(truth):
+    """A concentric and an eccentric 4-Hz cycle and a 50-Hz isometric train (1.1 s in all)."""
+    P = truth
+    trs = [sinusoid_trial(P, amplitude=0.25e-3, frequency=4.0, n_pulses=4, phase="con", cycles=1),
+           sinusoid_trial(P, amplitude=0.25e-3, frequency=4.0, n_pulses=4, phase="ecc", cycles=1),
+           isometric_trial(P, offset=0.0, rate=50.0, train=0.1, rest=0.05, after=0.2,
+                           name="ff_050Hz")]
+    kinds = ["sinusoid", "sinusoid", "force_frequency"]
+    return [_measured(P, [tr], kind=k)[0] for tr, k in zip(trs, kinds)]
+
+
+@pytest.fixture(scope="module")
+def dyn_problem(truth, dyn_trials):
+    return dynamic_problem.prepare(dyn_trials, truth, animal="test")
+
+
+@pytest.fixture(scope="module")
+def near_truth_fit(truth, dyn_problem):
+    """One start 15–25 % off the truth, on noise-free data."""
+    z_true = dyn_problem.space.to_z({n: getattr(truth, n) for n in hc.DYNAMIC})
+    z0 = z_true + np.log([1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
+    return idf.fit(dyn_problem, z0[None, :]), z_true
+
+
+# -- scaling and starts ----------------------------------------------------------------------
+def test_parameter_space_round_trip_and_log_scaling():
+    sp = idf.ParameterSpace.from_bounds(idf.DYNAMIC_BOUNDS)
+    v = dict(f1=340.0, g2=1.6e4, g3=530.0, tau_act=0.036, tau_deact=0.079, kappa=0.26)
+    z = sp.to_z(v)
+    assert np.allclose(z, np.log(list(v.values())))
+    back = sp.from_z(z)
+    assert all(back[n] == pytest.approx(v[n], rel=1e-14) for n in v)
+    assert np.allclose(sp.dtheta_dz(z), list(v.values()))
+    assert sp.at_bound(v) == []
+    assert sp.at_bound({**v, "kappa": 2.0}) == ["kappa"]
+    with pytest.raises(ValueError, match="log scaling"):
+        idf.ParameterSpace(("f1",), (0.0,), (1.0,), ("log",))
+    with pytest.raises(ValueError, match="unknown parameter"):
+        idf.ParameterSpace(("f9",), (1.0,), (2.0,), ("log",))
+
+
+@pytest.mark.parametrize("method", ["sobol", "lhs"])
+def test_starts_are_seeded_and_inside_the_box(method):
+    sp = idf.ParameterSpace.from_bounds(idf.DYNAMIC_BOUNDS)
+    a = idf.sample_starts(sp, 5, seed=7, method=method, box=idf.DYNAMIC_START_BOX)
+    b = idf.sample_starts(sp, 5, seed=7, method=method, box=idf.DYNAMIC_START_BOX)
+    c = idf.sample_starts(sp, 5, seed=8, method=method, box=idf.DYNAMIC_START_BOX)
+    assert a.shape == (5, 6) and np.array_equal(a, b) and not np.allclose(a, c)
+    lo = sp.to_z({k: v[0] for k, v in idf.DYNAMIC_START_BOX.items()})
+    hi = sp.to_z({k: v[1] for k, v in idf.DYNAMIC_START_BOX.items()})
+    assert np.all(a >= lo) and np.all(a <= hi)
+    # quasi-random: every coordinate's 5 points are spread over the box, not clumped
+    u = (a - lo) / (hi - lo)
+    assert np.all(u.max(axis=0) - u.min(axis=0) > 0.4)
+
+
+# -- the NLP -----------------------------------------------------------------------------------
+def test_gradient_matches_central_differences(truth, dyn_trials):
+    """Jᵀr from the forward sensitivities against central differences of ½‖r‖² from plain
+    simulations, on noisy data away from the optimum."""
+    noisy = _measured(truth, dyn_trials, noise=NOISE, seed=11)
+    pb = dynamic_problem.prepare(noisy, truth, animal="test")
+    ev = idf.Evaluator(pb)
+    z = pb.space.to_z({n: getattr(truth, n) for n in hc.DYNAMIC}) + np.log(
+        [1.1, 0.9, 1.1, 1.05, 0.95, 1.1])
+    e = ev(z)
+    assert e.ok and not e.fd_trials
+    g = e.J.T @ e.r
+    h = 1e-5
+    fd = np.array([(ev.cost(z + h * d) - ev.cost(z - h * d)) / (2 * h) for d in np.eye(z.size)])
+    assert np.allclose(g, fd, rtol=2e-5, atol=1e-7 * np.abs(g).max()), (g, fd)
+
+
+def test_small_fit_recovers_the_truth(near_truth_fit, truth):
+    res, z_true = near_truth_fit
+    best = res.starts[0]
+    assert best.status == "Solve_Succeeded" and best.success and not best.flagged
+    assert res.rmse < 1e-4                         # noise-free data: the model fits exactly
+    for n in hc.DYNAMIC:
+        assert res.values[n] == pytest.approx(getattr(truth, n), rel=1e-3), n
+    assert best.iterations < 30
+
+
+def test_force_balance_residual_at_the_solution(near_truth_fit, truth):
+    res, _ = near_truth_fit
+    assert 0.0 < res.max_residual <= 1e-8 * truth.F_max
+
+
+def test_identifiability_at_the_optimum_names_parameters(near_truth_fit):
+    res, _ = near_truth_fit
+    idn = res.identifiability
+    assert idn.names == list(hc.DYNAMIC)
+    assert np.allclose(idn.corr, idn.corr.T) and np.allclose(np.diag(idn.corr), 1.0)
+    assert np.all(idn.eigenvalues > 0) and np.all(np.diff(idn.eigenvalues) >= 0)
+    d = idn.to_dict()
+    assert d["condition"] == pytest.approx(idn.eigenvalues[-1] / idn.eigenvalues[0])
+    json.dumps(d)
+
+
+def test_static_fit_with_full_model_recovers_f_max_despite_unfused_plateau(truth):
+    """A 100-Hz tetanus of 4-ms pulses reaches q ≈ 0.9, so the plateau is ≈ 0.9 F_max f_isom:
+    the static fit simulates the trials with the full model and gets every static
+    parameter back (noise-free data, SEE taut at rest at these lengths)."""
+    P = truth
+    trs = [isometric_trial(P, offset=d * 1e-3, rate=100.0, train=0.3, rest=0.1, after=0.02,
+                           name=f"fl_{d:+.2f}mm") for d in (0.0, 0.25, 0.5, 0.75)]
+    data = _measured(P, trs, kind="force_length")
+    (_, act), = static_problem.measured_features([data[0]], P.pulse_width)
+    assert 0.85 < act / P.F_max < 0.95                       # the trap
+    pb = static_problem.prepare(data, 6.0e-3, P, animal="test")
+    z0 = pb.space.to_z({"F_max": 1.1 * P.F_max, "l_ce_opt": 1.02 * P.l_ce_opt,
+                        "l_see_slack": 0.95 * P.l_see_slack, "eps_pee": 0.7})
+    res = idf.fit(pb, z0[None, :])
+    assert res.starts[0].success
+    assert res.rmse < 1e-6                                   # % of F_ref; noise-free data
+    for n in hc.STATIC:
+        assert res.values[n] == pytest.approx(getattr(P, n), rel=1e-5), n
+    assert res.params.l_pee_slack == pytest.approx(res.params.l_ce_opt, rel=1e-14)   # tied
+    assert res.max_residual <= 1e-8 * P.F_max
+
+
+# -- failures, checkpoints, processes -----------------------------------------------------------
+def _failing_above(monkeypatch, f1_max):
+    """Simulations fail whenever f1 > f1_max (a stand-in for an integrator failure)."""
+    run, sens = hc.Simulator.run, hc.Simulator.sensitivities
+
+    def guard(P, name):
+        if P.f1 > f1_max:
+            raise SimulationError(f"trial {name!r}: injected failure (f1 = {P.f1:.4g} 1/s)")
+
+    def run2(self, P):
+        guard(P, self.trial.name)
+        return run(self, P)
+
+    def sens2(self, P, names=hc.DYNAMIC):
+        guard(P, self.trial.name)
+        return sens(self, P, names)
+
+    monkeypatch.setattr(hc.Simulator, "run", run2)
+    monkeypatch.setattr(hc.Simulator, "sensitivities", sens2)
+
+
+def test_a_failed_start_is_reported_and_does_not_spoil_the_result(monkeypatch, truth, dyn_problem,
+                                                                  near_truth_fit):
+    _failing_above(monkeypatch, 1000.0)
+    z_true = near_truth_fit[1]
+    z_ok = z_true + np.log([1.05, 0.95, 1.05, 0.95, 1.05, 1.05])
+    z_bad = z_ok.copy()
+    z_bad[0] = np.log(3000.0)                  # starts where every simulation fails
+    res = idf.fit(dyn_problem, np.array([z_bad, z_ok]))
+    bad, good = res.starts
+    assert bad.failed and not bad.accepted and bad.status != "Solve_Succeeded"
+    assert "injected failure" in bad.message
+    assert good.success and res.best_index == 1 and res.n_failed == 1
+    assert res.values["f1"] == pytest.approx(truth.f1, rel=1e-3)
+    with pytest.raises(SolverFailure, match="no start converged"):
+        idf.best_start([bad])
+
+
+def test_resume_from_checkpoint_after_ctrl_c(tmp_path, monkeypatch, dyn_problem, near_truth_fit):
+    z_true = near_truth_fit[1]
+    starts = np.array([z_true + 0.05, z_true - 0.05, z_true + np.r_[0.05, -0.05, 0, 0, 0, 0]])
+    path = tmp_path / "ckpt.json"
+    real = idf.solve_start
+    calls = []
+
+    def interrupted_at_2(problem, z0, index=0, n_starts=1, **kw):
+        if index == 2:
+            raise KeyboardInterrupt
+        calls.append(index)
+        return real(problem, z0, index, n_starts, **kw)
+
+    monkeypatch.setattr(idf, "solve_start", interrupted_at_2)
+    with pytest.raises(KeyboardInterrupt):
+        idf.run_starts(dyn_problem, starts, checkpoint=idf.Checkpoint(path))
+    saved = json.loads(path.read_text())["problems"][dyn_problem.key]["starts"]
+    assert sorted(saved) == ["0", "1"] and calls == [0, 1]
+    # rerun: only start 3 is solved, the others come from the checkpoint unchanged
+    calls.clear()
+    monkeypatch.setattr(idf, "solve_start", lambda *a, **k: (calls.append(a[2]), real(*a, **k))[1])
+    res = idf.run_starts(dyn_problem, starts, checkpoint=idf.Checkpoint(path))
+    assert calls == [2]
+    assert [r.index for r in res] == [0, 1, 2]
+    assert res[0].values == pytest.approx(idf.StartResult.from_dict(saved["0"]).values)
+    # a different problem (other data) does not pick up these starts
+    other = dynamic_problem.prepare(dyn_problem.trials[:2], dyn_problem.base, animal="test")
+    assert idf.Checkpoint(path).finished(other, starts) == {}
+
+
+def test_starts_in_spawned_processes_match_serial(dyn_problem, near_truth_fit):
+    z_true = near_truth_fit[1]
+    starts = np.array([z_true + 0.1, z_true - 0.1])
+    pb = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 3}})
+    par = idf.run_starts(pb, starts, workers=2)
+    ser = []
+    for i, z in enumerate(starts):      # fresh simulators, as in a new worker process
+        idf.clear_simulators()
+        ser.append(idf.solve_start(pb, z, i, 2))
+    for a, b in zip(par, ser):
+        assert a.status == b.status and a.iterations == b.iterations
+        assert a.cost == pytest.approx(b.cost, rel=1e-10)
+
+
+def test_starts_on_a_dask_local_cluster(dyn_problem, near_truth_fit):
+    distributed = pytest.importorskip("dask.distributed")
+    z_true = near_truth_fit[1]
+    pb = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 2}})
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        res = idf.run_starts(pb, (z_true + 0.1)[None, :], scheduler=cluster.scheduler_address)
+    idf.clear_simulators()
+    ser = idf.solve_start(pb, z_true + 0.1, 0, 1)
+    assert res[0].iterations == ser.iterations and res[0].cost == pytest.approx(ser.cost, rel=1e-10)
+
+
+# -- identifiability on a linear model ------------------------------------------------------------
+def test_identifiability_of_a_linear_model_and_its_weak_direction():
+    rng = np.random.default_rng(5)
+    m = 400
+    x = np.linspace(0, 1, m)
+    A = np.column_stack([np.ones(m), x, x + 1e-3 * np.sin(40 * x)])   # columns 2, 3 nearly equal
+    sigma = 0.01
+    r = rng.normal(0.0, sigma, m)
+    idn = idf.identifiability(A, r, ["a", "b", "c"])
+    s2 = r @ r / (m - 3)
+    cov = s2 * np.linalg.inv(A.T @ A)
+    assert np.allclose(idn.cov, cov, rtol=1e-6)
+    assert np.allclose(idn.se, np.sqrt(np.diag(cov)), rtol=1e-6)
+    assert idn.corr[1, 2] < -0.99
+    weak = idn.weak_directions(se_threshold=0.5)
+    assert len(weak) == 1
+    v = weak[0]["vector"]
+    assert abs(v["b"]) > 0.6 and abs(v["c"]) > 0.6 and np.sign(v["b"]) != np.sign(v["c"])
+    assert "b" in weak[0]["combination"] and "c" in weak[0]["combination"]
+    # weighted rows: with row_scale the noise σ is recovered in force units
+    s = np.linspace(1, 3, m)
+    idn_w = idf.identifiability(A * s[:, None], r * s, ["a", "b", "c"], row_scale=s)
+    assert idn_w.sigma == pytest.approx(np.sqrt(s2), rel=1e-12)
+
+
+# -- the scripts ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def tiny_recording(tmp_path_factory, truth):
+    """Two virtual animals with 2 force–length and 2 dynamic trials each, noisy."""
+    from huxley_casadi.io import Animal, write_animals
+
+    path = tmp_path_factory.mktemp("rec") / "tiny.h5"
+    animals = []
+    for k in (1, 2):
+        P = hc.Parameters.virtual_animal(k)
+        fl = [isometric_trial(P, offset=d, rate=100.0, train=0.3, rest=0.1, after=0.02,
+                              name=f"fl_{d * 1e3:+.2f}mm") for d in (0.0, 0.5e-3)]
+        dyn = [sinusoid_trial(P, amplitude=0.25e-3, frequency=4.0, n_pulses=4, phase=ph, cycles=1)
+               for ph in ("con", "ecc")]
+        trials = (_measured(P, fl, NOISE, seed=k, kind="force_length")
+                  + _measured(P, dyn, NOISE, seed=10 + k, kind="sinusoid"))
+        animals.append(Animal(id=k, mass=P.mass, fibre_length_rest=P.l_ce_opt, trials=trials))
+    write_animals(path, animals)
+    return path
+
+
+def test_identify_animal_script_writes_results(tmp_path, tiny_recording):
+    out = tmp_path / "res"
+    cmd = [sys.executable, str(ROOT / "scripts" / "identify_animal.py"), "--data",
+           str(tiny_recording), "--animal", "1", "--starts", "2", "--static-starts", "1",
+           "--max-rounds", "1", "--max-iter", "4", "--workers", "1", "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode in (0, 2), p.stderr
+    if p.returncode == 2:            # 4 iterations may not converge: reported, not hidden
+        assert "no start converged" in p.stderr
+        return
+    d = json.loads((out / "animal_1.json").read_text())
+    for key in ("animal", "static", "dynamic", "rmse_rel", "starts", "fim", "provenance"):
+        assert key in d
+    assert set(d["static"]) == set(hc.STATIC) and set(d["dynamic"]) == set(hc.DYNAMIC)
+    assert len(d["starts"]) == 2 and all("status" in s and "cost" in s for s in d["starts"])
+    assert d["provenance"]["casadi_version"] and d["provenance"]["seeds"]["dynamic"] == 1
+    assert "[animal 1 dynamic, round 1] start 2 of 2" in p.stderr       # progress
+    for suffix in ("_static.csv", "_dynamic.csv", "_starts.csv", ".checkpoint.json"):
+        assert (out / f"animal_1{suffix}").exists()
+    # rerunning resumes: every start comes from the checkpoint
+    p2 = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p2.returncode == 0 and "resuming" in p2.stderr and "iteration" not in p2.stderr
+
+
+def test_identify_reports_a_missing_animal(tmp_path, tiny_recording):
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "identify_animal.py"), "--data",
+                        str(tiny_recording), "--animal", "7", "--out", str(tmp_path)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert p.returncode == 1 and "no animal '7'" in p.stderr
+
+
+def test_crossvalidate_script(tmp_path, tiny_recording):
+    """Truth parameters as the 'fits': each animal's own dynamics predict its data best."""
+    for k in (1, 2):
+        P = hc.Parameters.virtual_animal(k)
+        idf.write_json(tmp_path / f"animal_{k}.json", {"animal": k, "parameters": P.to_dict()})
+    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "crossvalidate.py"), "--data",
+                        str(tiny_recording), "--results", str(tmp_path), "--workers", "1"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert p.returncode == 0, p.stderr
+    d = json.loads((tmp_path / "crossval.json").read_text())
+    m = np.array(d["matrix"])
+    assert m.shape == (2, 2)
+    assert m[0, 0] < m[0, 1] and m[1, 1] < m[1, 0]
+    assert 0.2 < m[0, 0] < 0.45                        # the noise floor: 0.3 % F_max
+    assert (tmp_path / "crossval.csv").exists() and (tmp_path / "crossval.png").stat().st_size > 0

@@ -1,0 +1,279 @@
+"""The study (huxley_casadi.study) and its report (huxley_casadi.report).
+
+The expensive stage, the identification, has its own tests; here the animals' truth
+parameters stand in for identification results (written in the ``animal_K.json`` format
+with the study's options), so the study takes them as finished and runs the rest for real:
+the model checks, energetics with the identified and the truth parameters,
+cross-validation and the report. Checked: the quick subset, resuming (nothing is redone),
+the report's numbers against the result files and independent computations, a failing
+identification (exit code 2, the report written all the same), the Dask path on a
+``LocalCluster``, and the rendering of the report blocks.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+import huxley_casadi as hc
+from huxley_casadi import cli, protocol, report, study
+from huxley_casadi.cost import trapezoid_weights
+from huxley_casadi.errors import UserError
+from huxley_casadi.io import load_animals, read_provenance
+from huxley_casadi.parameter_sets import lemaire2025
+from huxley_casadi.parameters import DYNAMIC, STATIC
+
+from test_cli import SHIPPED, TINY, fake_identification, tiny_dataset
+
+pytestmark = pytest.mark.skipif(not SHIPPED.exists(), reason="data/virtual_lab.h5 not generated")
+
+OPTS = ["--starts", "1", "--static-starts", "1", "--max-rounds", "1", "--workers", "1"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    d = tmp_path_factory.mktemp("study")
+    return tiny_dataset(d / "tiny.h5")
+
+
+@pytest.fixture(scope="module")
+def done(tiny, tmp_path_factory):
+    """A finished study of the tiny dataset's two animals."""
+    out = tmp_path_factory.mktemp("study_out")
+    ident = fake_identification(out / study.IDENT_DIR, tiny, (1, 2))
+    rc = cli.main(["study", "--data", str(tiny), "--out", str(out), *OPTS, "--quiet"])
+    return dict(out=out, rc=rc, ident=ident, state=json.loads((out / "study.json").read_text()))
+
+
+def _csv(path):
+    with open(path) as f:
+        return list(csv.reader(f))
+
+
+# -- the quick subset --------------------------------------------------------------------------
+def test_quick_trials_follow_the_conditions():
+    P = hc.Parameters.virtual_animal(4)
+    trials = protocol.protocol_trials(P)
+    names = [tr.name for tr in study.quick_trials(trials)]
+    fl = [tr.name for tr in trials if tr.kind == "force_length"]
+    met = [tr.name for tr in trials if tr.kind == "metabolic"]
+    assert names == fl + ["ff_030Hz", "ff_100Hz", "sin_0.25mm_2Hz_con", "sin_0.25mm_2Hz_ecc",
+                          "sin_0.50mm_3Hz_con", "sin_0.50mm_3Hz_ecc"] + met
+    # without the 30-Hz trial the nearest rate is taken; protocol order is kept
+    names = [tr.name for tr in study.quick_trials([t for t in trials if t.name != "ff_030Hz"])]
+    assert "ff_020Hz" in names and "ff_030Hz" not in names
+
+
+def test_quick_data_is_written_once(tiny, tmp_path):
+    p = study.write_quick_data(tiny, tmp_path / "q.h5", [2])
+    a = load_animals(p)
+    assert list(a) == [2]
+    # the tiny set has one sinusoid: it is nearest to both quick conditions
+    assert a[2].trial_names == list(TINY)
+    assert read_provenance(p)["truth"]["2"] == read_provenance(tiny)["truth"]["2"]
+    mtime = p.stat().st_mtime_ns
+    study.write_quick_data(tiny, p, [2])
+    assert p.stat().st_mtime_ns == mtime                      # same source: kept
+    study.write_quick_data(tiny, p, [1, 2])
+    assert list(load_animals(p)) == [1, 2]                    # other animals: rewritten
+
+
+def test_options_are_checked(tiny):
+    with pytest.raises(UserError, match="--starts"):
+        study.StudyOptions(data=str(tiny), starts=0).resolved()
+    o = study.StudyOptions(data=str(tiny), quick=True).resolved()
+    assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 2)
+    o = study.StudyOptions(data=str(tiny)).resolved()
+    assert (o.starts, o.static_starts, o.max_rounds) == (4, 4, 4)
+
+
+# -- a finished study and its report ------------------------------------------------------------
+def test_study_runs_every_stage(done):
+    assert done["rc"] == 0
+    for k in ("1", "2"):
+        st = done["state"]["tasks"][k]["stages"]
+        assert st["identification"]["status"] == "skipped"
+        for s in ("checks", "energetics", "energetics_truth"):
+            assert st[s]["status"] == "done", (k, s)
+    assert done["state"]["errors"] == []
+    out = done["out"]
+    for f in ("report.md", "report.html", "crossval/crossval.json", "checks/checks_1.json",
+              "energetics/energetics_2.json", "energetics_truth/energetics_1.json",
+              "logs/animal_1.log"):
+        assert (out / f).exists(), f
+    for f in ("fig2_force_length.png", "fig3_animal_1.png", "fig3_animal_2.png",
+              "fig4_metabolic.png", "table4_crossval.png"):
+        png = out / "figures" / f
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000, f
+
+
+def test_checks_are_the_data_and_the_model(done, tiny):
+    """Fig. 2 points: the static fit's window means (trapezoidal, MODEL.md §8 step 1) of
+    the measured force and of the model simulated with the identified parameters; the
+    truth's dynamic RMSE_rel is Eqn 14."""
+    from problems import static
+
+    a = load_animals(tiny)[1]
+    chk = json.loads((done["out"] / "checks" / "checks_1.json").read_text())
+    P = hc.Parameters.from_dict(done["ident"][1]["parameters"])
+    fl = static.force_length_trials(a.trials)
+    pts = chk["force_length"]
+    assert [p["trial"] for p in pts] == [tr.name for tr in fl]
+
+    def mean(tr, y, w):
+        m = (tr.t >= w[0]) & (tr.t <= w[1])
+        return trapezoid_weights(tr.t[m]) @ y[m]
+
+    for p, tr in zip(pts, fl):
+        wp, wa = static.windows(tr, P.pulse_width)
+        assert p["passive_measured"] == pytest.approx(mean(tr, tr.force, wp), rel=1e-12)
+        assert p["active_measured"] == pytest.approx(mean(tr, tr.force, wa), rel=1e-12)
+        assert p["offset"] == pytest.approx(np.median(tr.l_mtc) - P.l_mtc_opt, abs=1e-12)
+    tr = fl[1]
+    F = hc.simulate(P, tr).force
+    wp, wa = static.windows(tr, P.pulse_width)
+    assert pts[1]["active_model"] == pytest.approx(mean(tr, F, wa), rel=1e-9)
+    assert pts[1]["passive_model"] == pytest.approx(mean(tr, F, wp), rel=1e-9)
+    # fitted model and data agree to the noise (the fake identification is the truth)
+    for p in pts:
+        assert abs(p["active_model"] - p["active_measured"]) < 0.02 * P.F_max
+    # the truth is the fake identification here, so its RMSE is the identification's
+    assert chk["truth_dynamic"]["rmse_rel"] == pytest.approx(done["ident"][1]["rmse_rel"],
+                                                             rel=1e-9)
+
+
+def test_report_tables_hold_the_result_files(done):
+    out = done["out"]
+    t3 = _csv(out / "tables" / "table3_dynamic.csv")
+    head = t3[0]
+    assert head[:7] == ["animal"] + [f"{n} [{report.SI_UNIT[n]}]" for n in DYNAMIC]
+    for row in t3[1:]:
+        k = int(row[0])
+        d = done["ident"][k]
+        for j, n in enumerate(DYNAMIC):
+            assert float(row[1 + j]) == pytest.approx(d["dynamic"][n], rel=1e-12)
+            # the article's Table 3 beside ours
+            assert float(row[8 + j]) == pytest.approx(lemaire2025.TABLE3[k][j], rel=1e-12)
+        assert float(row[7]) == pytest.approx(d["rmse_rel"], rel=1e-12)
+    t2 = _csv(out / "tables" / "table2_static.csv")
+    for row in t2[1:]:
+        d = done["ident"][int(row[0])]
+        for j, n in enumerate(STATIC):
+            assert float(row[1 + j]) == pytest.approx(d["static"][n], rel=1e-12)
+    # recovered against truth: the fake identification is the truth, so every error is 0
+    rec = _csv(out / "tables" / "recovery.csv")
+    assert [r[0] for r in rec[1:]] == ["1", "2"]
+    for r in rec[1:]:
+        assert all(abs(float(v)) < 1e-12 for v in r[1:11])
+        assert r[-1] == "yes"
+    # Table 4: the matrix of crossval.json; its diagonal is each animal's own RMSE_rel
+    cv = json.loads((out / "crossval" / "crossval.json").read_text())
+    t4 = _csv(out / "tables" / "table4_crossval.csv")
+    m = np.array([[float(v) for v in r[1:]] for r in t4[1:]])
+    np.testing.assert_allclose(m, np.array(cv["matrix"]), rtol=1e-12)
+    for i, k in enumerate((1, 2)):
+        assert m[i, i] == pytest.approx(done["ident"][k]["rmse_rel"], rel=1e-6)
+    # Table 5: the energetics results and the article's Table 5
+    t5 = _csv(out / "tables" / "table5_energetics.csv")
+    for row in t5[1:]:
+        k = int(row[0])
+        e = json.loads((out / "energetics" / f"energetics_{k}.json").read_text())
+        assert float(row[1]) == pytest.approx(e["c1"], rel=1e-12)
+        assert float(row[5]) == pytest.approx(e["c3"], rel=1e-12)
+        assert float(row[7]) == pytest.approx(e["rmse_pct"], rel=1e-12)
+        assert float(row[14]) == lemaire2025.TABLE5[k][2]
+
+
+def test_report_text(done):
+    md = (done["out"] / "report.md").read_text()
+    html = (done["out"] / "report.html").read_text()
+    for s in ("Summary: this study against the article", "Table 2", "Table 3", "Table 4",
+              "Table 5", "Recovered against truth", "5.1 ± 1.6", "2.3 ± 0.8", "11.4 ± 2.8",
+              "20.3 ± 12.6", "Provenance"):
+        assert s in md, s
+    # every figure of the Markdown is in the HTML, every image file exists
+    imgs = [ln.split("](")[1].rstrip(")") for ln in md.splitlines() if ln.startswith("![")]
+    assert len(imgs) == 5
+    for p in imgs:
+        assert (done["out"] / p).exists() and f'src="{p}"' in html
+    n_tables = sum(ln.startswith("|---") for ln in md.splitlines())
+    assert html.startswith("<!DOCTYPE html>") and html.count("<table>") == n_tables >= 6
+
+
+def test_rerun_resumes_without_redoing(done, tiny):
+    out = done["out"]
+    before = (out / "energetics" / "energetics_1.json").read_bytes()
+    s = study.run(study.StudyOptions(data=str(tiny), out=str(out), starts=1, static_starts=1,
+                                     max_rounds=1, workers=1), stream=io.StringIO())
+    assert s.exit_code == 0
+    for k in ("1", "2"):
+        assert {v["status"] for v in s.tasks[k]["stages"].values()} == {"skipped"}
+    assert s.crossval["status"] == "skipped"
+    assert (out / "energetics" / "energetics_1.json").read_bytes() == before
+
+
+def test_other_options_redo_the_identification(done, tiny, tmp_path):
+    """Results made with other options are not taken: with --max-iter 1 the identification
+    runs and fails (a solver failure: exit code 2), and the report says so."""
+    out = tmp_path / "s"
+    shutil.copytree(done["out"] / study.IDENT_DIR, out / study.IDENT_DIR)
+    rc = cli.main(["study", "--data", str(tiny), "--out", str(out), "--animals", "1", *OPTS,
+                   "--max-iter", "1", "--quiet"])
+    assert rc == 2
+    state = json.loads((out / "study.json").read_text())
+    (err,) = state["errors"]
+    assert err["animal"] == "1" and err["stage"] == "identification" and err["kind"] == "solver"
+    md = (out / "report.md").read_text()
+    assert "## Failures" in md and "no start converged" in md
+
+
+def test_dask_scheduler(done, tiny):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        s = study.run(study.StudyOptions(data=str(tiny), out=str(done["out"]), starts=1,
+                                         static_starts=1, max_rounds=1,
+                                         scheduler=cluster.scheduler_address),
+                      stream=io.StringIO())
+    assert s.exit_code == 0 and set(s.tasks) == {"1", "2"}
+    assert s.tasks["1"]["stages"]["identification"]["status"] == "skipped"
+
+
+def test_quick_study(tiny, tmp_path):
+    """--quick: the study runs on DIR/quick_data.h5 (here: identical trials, one animal)."""
+    out = tmp_path / "q"
+    out.mkdir()
+    study.write_quick_data(tiny, out / study.QUICK_DATA, [2])
+    fake_identification(out / study.IDENT_DIR, out / study.QUICK_DATA, (2,), max_rounds=2)
+    rc = cli.main(["study", "--quick", "--data", str(tiny), "--out", str(out), "--animals", "2",
+                   "--workers", "1", "--quiet"])
+    assert rc == 0
+    state = json.loads((out / "study.json").read_text())
+    assert state["work_data"] == str(out / study.QUICK_DATA)
+    assert state["tasks"]["2"]["stages"]["identification"]["status"] == "skipped"
+    md = (out / "report.md").read_text()
+    assert "**quick**" in md and "needs at least two identified animals" in md
+
+
+def test_report_only_and_empty_directory(done, tmp_path, capsys):
+    assert cli.main(["study", "--out", str(done["out"]), "--report-only", "--quiet"]) == 0
+    assert "report:" in capsys.readouterr().out
+    with pytest.raises(UserError, match="no study results"):
+        report.write_report(tmp_path)
+
+
+def test_blocks_render_to_markdown_and_html():
+    blocks = [report.H(1, "Title <x>"), report.P("a `code` and **bold** & more"),
+              report.T(["a|b", "c"], [["1", "<2>"]], "cap"), report.F("figures/x.png", "fig"),
+              report.L(["one", "two"])]
+    md = report.to_markdown(blocks)
+    assert "# Title <x>" in md and "| a\\|b | c |" in md and "![fig](figures/x.png)" in md
+    assert "- one\n- two" in md
+    html = report.to_html(blocks, "t")
+    assert "<h1>Title &lt;x&gt;</h1>" in html and "<code>code</code>" in html
+    assert "<strong>bold</strong> &amp; more" in html and "<td>&lt;2&gt;</td>" in html
+    assert '<img src="figures/x.png"' in html and "<li>two</li>" in html
