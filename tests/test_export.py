@@ -2,7 +2,7 @@
 functions, Jacobians and their sparsity, the steady force–velocity function, the C example
 and the command line.
 
-The grid is coarse (dxi = 0.25 h, 19 points) so that the generated C compiles in a couple of
+The grid is coarse (dxi = 0.25 h, 27 points on the default window) so that the generated C compiles in a couple of
 seconds; nothing here depends on the grid size except the nonzero counts, which are stated
 in terms of N.
 """
@@ -498,7 +498,7 @@ def test_cli_export_animal_and_params(tmp_path, capsys):
     rc = main(["export", "--animal", "2", "--dxi", "0.25", "--no-compile", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "19 points" in text
+    assert f"{N} points" in text            # the default extent at dxi = 0.25
     for rel in ("parametric/huxley.c", "parametric/huxley.h", "parametric/huxley_alg_jac.casadi",
                 "animal2/huxley_animal2.c", "animal2/huxley_animal2_ode.casadi",
                 "parameters.json", "parameters.txt", "manifest.json", "example_input.txt"):
