@@ -99,16 +99,27 @@ def bounds(trials: Sequence[Trial], fibre_length_rest: float, pulse_width: float
     }
 
 
+def optimum_length_guess(trials: Sequence[Trial], pulse_width: float) -> float:
+    """l_MTC,opt as the experimenter recorded it: the median of ``l_MTC − meta['offset']``
+    (EXPERIMENT.md: lengths relative to l_MTC,opt), or, without offsets, the length of the
+    strongest tetanus [m]."""
+    offs = [(float(np.median(tr.l_mtc)) - float(tr.meta["offset"])) for tr in trials
+            if isinstance(tr.meta.get("offset"), (int, float))]
+    if offs:
+        return float(np.median(offs))
+    feats = measured_features(trials, pulse_width)
+    return float(np.median(trials[int(np.argmax([a for _, a in feats]))].l_mtc))
+
+
 def initial_guess(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters) -> dict:
     """A data-driven start: F_max from the largest plateau (q ≈ 0.9 at 100 Hz), l_CE,opt =
-    the fibre length at rest, l_SEE,0 from the length of the strongest tetanus (where the
-    CE is near its optimum), ε_PEE mid-range."""
+    the fibre length at rest, l_SEE,0 from the optimum MTC length
+    (``l_MTC,opt = l_CE,opt + l_SEE,0 (1 + ε_SEE)``), ε_PEE mid-range."""
     feats = measured_features(trials, base.pulse_width)
-    k = int(np.argmax([a for _, a in feats]))
-    f_act = feats[k][1]
+    f_act = max(a for _, a in feats)
     lce = fibre_length_rest
-    l_mtc = float(np.median(trials[k].l_mtc))
-    lsee = max((l_mtc - lce) / (1.0 + base.eps_see * math.sqrt(0.9)), 0.05 * l_mtc)
+    l_opt = optimum_length_guess(trials, base.pulse_width)
+    lsee = max((l_opt - lce) / (1.0 + base.eps_see), 0.05 * l_opt)
     return {"F_max": f_act / 0.9, "l_ce_opt": lce, "l_see_slack": lsee, "eps_pee": 0.6}
 
 

@@ -26,14 +26,18 @@ NOISE = 0.003          # force noise SD as a fraction of F_max (EXPERIMENT.md)
 
 
 def _measured(P, trials, noise=0.0, seed=0, kind=None):
-    """The trials with forces simulated with P, plus seeded white noise of noise·F_max."""
+    """The trials with forces simulated with P, plus seeded white noise of noise·F_max;
+    isometric trials get their offset from l_MTC,opt in ``meta`` (as recordings have)."""
     rng = np.random.default_rng(seed)
     out = []
     for tr in trials:
         F = idf.simulator(tr, "collocation", P.pulse_width).run(P).force
         F = F + rng.normal(0.0, noise * P.F_max, F.size) if noise else F
+        meta = dict(tr.meta)
+        if np.ptp(tr.l_mtc) == 0:
+            meta.setdefault("offset", float(tr.l_mtc[0] - P.l_mtc_opt))
         out.append(hc.Trial(t=tr.t, l_mtc=tr.l_mtc, pulse_times=tr.pulse_times, force=F,
-                            name=tr.name, kind=kind or tr.kind, meta=tr.meta))
+                            name=tr.name, kind=kind or tr.kind, meta=meta))
     return out
 
 
@@ -286,7 +290,7 @@ def test_identifiability_of_a_linear_model_and_its_weak_direction():
 # -- the scripts ----------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tiny_recording(tmp_path_factory, truth):
-    """Two virtual animals with 2 force–length and 2 dynamic trials each, noisy."""
+    """Two virtual animals with 4 force–length and 2 dynamic trials each, noisy."""
     from huxley_casadi.io import Animal, write_animals
 
     path = tmp_path_factory.mktemp("rec") / "tiny.h5"
@@ -294,7 +298,7 @@ def tiny_recording(tmp_path_factory, truth):
     for k in (1, 2):
         P = hc.Parameters.virtual_animal(k)
         fl = [isometric_trial(P, offset=d, rate=100.0, train=0.3, rest=0.1, after=0.02,
-                              name=f"fl_{d * 1e3:+.2f}mm") for d in (0.0, 0.5e-3)]
+                              name=f"fl_{d * 1e3:+.2f}mm") for d in (0.0, 0.25e-3, 0.5e-3, 0.75e-3)]
         dyn = [sinusoid_trial(P, amplitude=0.25e-3, frequency=4.0, n_pulses=4, phase=ph, cycles=1)
                for ph in ("con", "ecc")]
         trials = (_measured(P, fl, NOISE, seed=k, kind="force_length")
@@ -308,12 +312,9 @@ def test_identify_animal_script_writes_results(tmp_path, tiny_recording):
     out = tmp_path / "res"
     cmd = [sys.executable, str(ROOT / "scripts" / "identify_animal.py"), "--data",
            str(tiny_recording), "--animal", "1", "--starts", "2", "--static-starts", "1",
-           "--max-rounds", "1", "--max-iter", "4", "--workers", "1", "--out", str(out)]
+           "--max-rounds", "1", "--workers", "1", "--out", str(out)]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
-    assert p.returncode in (0, 2), p.stderr
-    if p.returncode == 2:            # 4 iterations may not converge: reported, not hidden
-        assert "no start converged" in p.stderr
-        return
+    assert p.returncode == 0, p.stderr
     d = json.loads((out / "animal_1.json").read_text())
     for key in ("animal", "static", "dynamic", "rmse_rel", "starts", "fim", "provenance"):
         assert key in d
