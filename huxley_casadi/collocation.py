@@ -21,8 +21,16 @@ Structure used, and why it is fast:
 Two Newton variants give the same step:
 
 ``"unrolled"`` (fast)
-    Pure SX: a fixed number of Newton iterations written out, then one more evaluation at
-    the result. Because the window follows the CE, point j always sits within ``band`` of
+    SX: a fixed number of Newton (and chord) iterations written out — enough for almost
+    every step — then, only where the last residual is above :data:`NEWTON_TOL`, up to
+    ``extra`` further Newton iterations, each skipped at run time once converged (a CasADi
+    ``Function.conditional``, a C ``switch`` in the compiled code), then one more
+    evaluation at the result. The extra iterations are for the steps where a stage
+    length crosses the kink of the one-sided SEE (or PEE) at its slack length with little
+    other stiffness: the force balance there is nearly ``u²`` and Newton converges only
+    linearly (ratio ½), needing 10–20 iterations instead of 3. Paying for them on those
+    few steps only keeps every step at the cost of the common case (measured:
+    ``scripts/benchmark_simulation.py``). Because the window follows the CE, point j always sits within ``band`` of
     x_lo + j·Δξ, so the normal CDF/density terms of the rates that are exactly 0 or 1 there
     (farther than 8.5σ from a kink) are left out at build time. The step reports its
     Newton residual and how far the window lagged (``lag``); the simulator falls back to
@@ -50,10 +58,15 @@ _A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
 
 #: layout of the per-interval input (Trial.interval_inputs with dt in place of t_k)
 U_NAMES = ("stim", "xb", "dt", "a0", "a1", "a2", "a3")
-#: extra outputs of a step, after the model's (see HuxleyModel.OUTPUTS)
-STEP_EXTRAS = ("lag", "newton_res")
+#: extra outputs of a step, after the model's (see HuxleyModel.OUTPUTS): how far the window
+#: lagged [h], the final Newton residual, the number of extra Newton iterations taken
+STEP_EXTRAS = ("lag", "newton_res", "newton_extra")
 #: normals farther than this many σ from their kink are exactly 0 or 1 in double precision
 _TAIL = 8.5
+#: unrolled variant: a step whose last Newton/chord residual (force balance / F_max) is
+#: above this gets extra Newton iterations (the accepted residual, RESIDUAL_TOL of the
+#: simulator, is 1e-8; the iteration that follows a residual of 1e-11 lands far below it)
+NEWTON_TOL = 1e-11
 
 
 class RadauStepper:
@@ -66,7 +79,9 @@ class RadauStepper:
     ----------
     newton : "unrolled" or "rootfinder" (see module docstring).
     iterations, chord : unrolled variant: Newton iterations, then chord iterations with the
-        last Jacobian.
+        last Jacobian, on every step.
+    extra : unrolled variant: at most this many further Newton iterations on a step whose
+        residual is still above :data:`NEWTON_TOL` (skipped at run time otherwise).
     band : unrolled variant: largest distance [h] of the window from its anchor position
         for which the pruned normals are exact; beyond it the step reports ``lag > band``.
     sigma, x_split : unrolled variant: the values of σ and x_split the pruning is built
@@ -76,9 +91,9 @@ class RadauStepper:
     """
 
     def __init__(self, model: HuxleyModel, max_shift: int = 63, *, newton: str = "unrolled",
-                 iterations: int = 2, chord: int = 2, band: float = 0.3, sigma: float = 0.05,
-                 x_split: float = 0.8, outputs: str = "all", abstol: float = 1e-12,
-                 max_iter: int = 30):
+                 iterations: int = 2, chord: int = 1, extra: int = 24, band: float = 0.3,
+                 sigma: float = 0.05, x_split: float = 0.8, outputs: str = "all",
+                 abstol: float = 1e-12, max_iter: int = 30):
         if newton not in ("unrolled", "rootfinder"):
             raise ValueError(f"newton {newton!r}: expected 'unrolled' or 'rootfinder'")
         if outputs not in ("all", "force"):
@@ -89,12 +104,16 @@ class RadauStepper:
         self.newton = newton
         self.iterations = int(iterations)
         self.chord = int(chord)
+        self.extra = int(extra)
         self.band = float(band)
         self.sigma = float(sigma)
         self.x_split = float(x_split)
         self.outputs = outputs
         self.abstol = abstol
         self.max_iter = max_iter
+        #: instructions of the fused SX function of each adaptive step built ("radau",
+        #: "radau_sens"): the cost of a step that needs no extra iterations
+        self.fused_instructions: dict[str, int] = {}
 
     OUTPUT_NAMES_FORCE = ("force", "residual", "n_edge")
 
@@ -243,6 +262,11 @@ class RadauStepper:
 
     def _post(self, Z, pre):
         """State after the step and outputs at its end, for stage lengths Z (SX)."""
+        X_new, y, _ = self._post_res(Z, pre)
+        return X_new, y
+
+    def _post_res(self, Z, pre):
+        """:meth:`_post` and the stage residuals at Z."""
         mdl = self.model
         P = mdl.P
         k, c, lm = pre["k"], pre["c"], pre["lm"]
@@ -265,27 +289,7 @@ class RadauStepper:
         else:
             f_see = elements.see_force(lm[1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
             y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_new[-1]))
-        return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res)))
-
-    def _newton_unrolled(self, X, U, pre, res_s, Zs):
-        """Z after ``iterations`` Newton steps from the predictor, then ``chord`` steps that
-        reuse the last Jacobian (each costs a residual only). The result is not
-        differentiated (sensitivity_step applies the implicit function theorem at it), so
-        the cheaper chord steps cost no derivative accuracy."""
-        p = self.model.p
-        GJ = ca.Function("GJ", [Zs, X, U, p], [res_s, ca.jacobian(res_s, Zs)])
-        Gf = ca.Function("G", [Zs, X, U, p], [res_s])
-        Z = pre["Z0"]
-        J = None
-        for it in range(self.iterations + self.chord):
-            if it < self.iterations:
-                G, J = GJ(Z, X, U, p)
-            else:
-                G = Gf(Z, X, U, p)
-            det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
-            Z = Z - ca.vertcat(J[1, 1] * G[0] - J[0, 1] * G[1],
-                               J[0, 0] * G[1] - J[1, 0] * G[0]) / det
-        return Z
+        return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res))), res
 
     def _symbols(self):
         mdl = self.model
@@ -297,28 +301,99 @@ class RadauStepper:
                              mdl.P, pre["k"], pre["A"])[0]
         return X, U, mdl.p, pre, Zs, res_s
 
+    @staticmethod
+    def _update(Z, G, J):
+        """Z − J⁻¹ G for the 2 × 2 stage system (Cramer's rule)."""
+        det = J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]
+        return Z - ca.vertcat(J[1, 1] * G[0] - J[0, 1] * G[1],
+                              J[0, 0] * G[1] - J[1, 0] * G[0]) / det
+
+    def _newton_base(self, X, U, p, pre, Zs, res_s):
+        """Z (SX) after ``iterations`` Newton steps from the predictor, then ``chord``
+        steps that reuse the last Jacobian (each costs a residual only). The result is not
+        differentiated (sensitivity_step applies the implicit function theorem at it), so
+        the cheaper chord steps cost no derivative accuracy."""
+        GJ = ca.Function("GJ", [Zs, X, U, p], [res_s, ca.jacobian(res_s, Zs)])
+        Gf = ca.Function("G", [Zs, X, U, p], [res_s])
+        Z, J = pre["Z0"], None
+        for it in range(self.iterations + self.chord):
+            if it < self.iterations:
+                G, J = GJ(Z, X, U, p)
+            else:
+                G = Gf(Z, X, U, p)
+            Z = self._update(Z, G, J)
+        return Z
+
+    @cached_property
+    def _newton_more(self) -> ca.Function:
+        """One Newton iteration (Z, r, X, U, p) → (Z⁺, r⁺), r⁺ = max |G(Z)| (SX)."""
+        X, U, p, _, Zs, res_s = self._symbols()
+        r = ca.SX.sym("r")
+        G, J = res_s, ca.jacobian(res_s, Zs)
+        return ca.Function("newton_more", [Zs, r, X, U, p],
+                           [self._update(Zs, G, J), ca.mmax(ca.fabs(G))], {"cse": True})
+
+    def _refine(self, Z, X, U, p):
+        """Up to ``extra`` Newton iterations from Z (MX), each a run-time branch
+        (``Function.conditional``) that is skipped once the residual is below
+        :data:`NEWTON_TOL`. Returns (Z, number of iterations taken)."""
+        more = self._newton_more
+        sym = [ca.MX.sym(more.name_in(i), more.sparsity_in(i)) for i in range(more.n_in())]
+        skip = ca.Function("newton_skip", sym, sym[:2])
+        branch = ca.Function.conditional("newton_if", [skip], more)
+        r, taken = ca.MX(ca.inf), 0
+        for _ in range(self.extra):
+            go = r > NEWTON_TOL
+            Z, r = branch(go, Z, r, X, U, p)
+            taken = taken + go
+        return Z, taken
+
+    def _adaptive(self, name, inputs, post, nres_at, X, U, p, pre, Zs, res_s) -> ca.Function:
+        """The unrolled step as an MX Function of ``inputs`` (SX symbols; X, U, p among
+        them): one fused SX function — the fixed Newton iterations, then ``post`` (an SX
+        Function of (Z, *inputs)) at their result — and, only where the final residual
+        (``post`` output ``nres_at[0]``, row ``nres_at[1]``) exceeds :data:`NEWTON_TOL`,
+        :meth:`_refine` and ``post`` again. The outputs are ``post``'s and the number of
+        extra iterations."""
+        Z = self._newton_base(X, U, p, pre, Zs, res_s)
+        fused = ca.Function(f"{name}_fused", inputs, post.call([Z, *inputs]) + [Z], {"cse": True})
+        self.fused_instructions[name] = fused.n_instructions()
+        mx_in = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(inputs)]
+        where = [next(i for i, v in enumerate(inputs) if v is w) for w in (X, U, p)]
+        outs = fused(*mx_in)
+        *outs, Zm = outs
+        # the branch: keep the fused result, or refine Z and redo the post-step
+        o_s = [ca.MX.sym(f"o{i}", o.sparsity()) for i, o in enumerate(outs)]
+        z_s = ca.MX.sym("Z", 2)
+        i_s = [ca.MX.sym(f"i{i}", v.sparsity()) for i, v in enumerate(inputs)]
+        keep = ca.Function(f"{name}_keep", [*o_s, z_s, *i_s], [*o_s, 0])
+        Zr, taken = self._refine(z_s, *(i_s[k] for k in where))
+        refine = ca.Function(f"{name}_refine", [*o_s, z_s, *i_s], post.call([Zr, *i_s]) + [taken])
+        branch = ca.Function.conditional(f"{name}_if", [keep], refine)
+        go = outs[nres_at[0]][nres_at[1]] > NEWTON_TOL
+        return branch(go, *outs, Zm, *mx_in), mx_in
+
     @cached_property
     def step(self) -> ca.Function:
         """(X, U, p) → (X⁺, y⁺): one interval; y⁺ the outputs at its end."""
         X, U, p, pre, Zs, res_s = self._symbols()
         names = (["X", "U", "p"], ["Xf", "y"])
+        post = ca.Function("post", [Zs, X, U, p], list(self._post(Zs, pre)), {"cse": True})
         if self.newton == "unrolled":
-            Z = self._newton_unrolled(X, U, pre, res_s, Zs)
-            X_new, y = self._post(Z, pre)
-            return ca.Function("radau_step", [X, U, p], [X_new, y], *names, {"cse": True})
-        # robust: CasADi rootfinder on the SX residual, SX post-step
-        G = ca.Function("G", [Zs, ca.vertcat(X, U, p)], [res_s])
-        rf = ca.rootfinder("stage_newton", "newton", G,
-                           {"abstol": self.abstol, "max_iter": self.max_iter,
-                            "error_on_fail": False})
-        Zp = ca.SX.sym("Zp", 2)
-        post = ca.Function("post", [Zp, X, U, p], list(self._post(Zp, pre)))
-        z0f = ca.Function("Z0", [X, U, p], [pre["Z0"]])
-        Xm, Um, pm = (ca.MX.sym("X", X.sparsity()), ca.MX.sym("U", U.sparsity()),
-                      ca.MX.sym("p", p.sparsity()))
-        Zm = rf(z0f(Xm, Um, pm), ca.vertcat(Xm, Um, pm))
-        X_new, y = post(Zm, Xm, Um, pm)
-        return ca.Function("radau_step", [Xm, Um, pm], [X_new, y], *names)
+            nres = self.output_names.index("newton_res")
+            (X_new, y, taken), (Xm, Um, pm) = self._adaptive(
+                "radau", [X, U, p], post, (1, nres), X, U, p, pre, Zs, res_s)
+        else:
+            # robust: CasADi rootfinder on the SX residual
+            G = ca.Function("G", [Zs, ca.vertcat(X, U, p)], [res_s])
+            rf = ca.rootfinder("stage_newton", "newton", G,
+                               {"abstol": self.abstol, "max_iter": self.max_iter,
+                                "error_on_fail": False})
+            z0f = ca.Function("Z0", [X, U, p], [pre["Z0"]])
+            Xm, Um, pm = (ca.MX.sym(n, v.sparsity()) for n, v in (("X", X), ("U", U), ("p", p)))
+            X_new, y = post(rf(z0f(Xm, Um, pm), ca.vertcat(Xm, Um, pm)), Xm, Um, pm)
+            taken = 0
+        return ca.Function("radau_step", [Xm, Um, pm], [X_new, ca.vertcat(y, taken)], *names)
 
     def sensitivity_step(self, theta: tuple[str, ...]) -> ca.Function:
         """Step with forward sensitivities w.r.t. the parameters named in ``theta``.
@@ -326,8 +401,11 @@ class RadauStepper:
         (XS, U, p) → (XS⁺, [y⁺; d force⁺/dθ]) with XS = [X; vec(S)], S = dX/dθ
         (n_state × nθ). Sensitivities follow the implicit function theorem at the
         converged stage lengths Z*: dZ = −G_Z⁻¹ (G_X S + G_θ), then the post-step is
-        differentiated — no derivative is taken through the Newton iterations, so the
-        cost is that of first derivatives of one residual and one post-step evaluation.
+        differentiated — no derivative is taken through the Newton iterations. The stage
+        residuals, the new state and the force are differentiated together in 2 + nθ
+        forward directions (w.r.t. Z, and along [S; dp/dθ]), and the chain rule through
+        dZ is applied afterwards to the small matrices: one forward sweep instead of one
+        for G_Z, one for G_X S + G_θ and one more for the post-step seeded with dZ.
         """
         if self.newton != "unrolled":
             raise ValueError("sensitivity_step is built on the unrolled stepper")
@@ -335,30 +413,35 @@ class RadauStepper:
         names = mdl.param_names
         idx = [names.index(t) for t in theta]
         X, U, p, pre, Zs, res_s = self._symbols()
-        nth = len(idx)
-        S = ca.SX.sym("S", self.n_state, nth)
+        nth, nx = len(idx), self.n_state
+        S = ca.SX.sym("S", nx, nth)
         Dp = ca.DM.zeros(p.numel(), nth)
         for j, i in enumerate(idx):
             Dp[i, j] = 1.0
-        G_Z = ca.jacobian(res_s, Zs)
-        dG = ca.jtimes(res_s, ca.vertcat(X, p), ca.vertcat(S, Dp))
+        X_new, y, res = self._post_res(Zs, pre)
+        out_all = ca.vertcat(res, X_new, y[0])
+        seeds = ca.blockcat([[ca.DM.eye(2), ca.DM.zeros(2, nth)],
+                             [ca.DM.zeros(nx, 2), S],
+                             [ca.DM.zeros(p.numel(), 2), Dp]])
+        T = ca.jtimes(out_all, ca.vertcat(Zs, X, p), seeds)
+        T_Z, T_P = T[:, :2], T[:, 2:]
+        G_Z = T_Z[:2, :]
         det = G_Z[0, 0] * G_Z[1, 1] - G_Z[0, 1] * G_Z[1, 0]
         inv = ca.horzcat(ca.vertcat(G_Z[1, 1], -G_Z[1, 0]),
                          ca.vertcat(-G_Z[0, 1], G_Z[0, 0])) / det
-        dZ = -ca.mtimes(inv, dG)
-        X_new, y = self._post(Zs, pre)
-        seeds = ca.vertcat(dZ, S, Dp)
-        wrt = ca.vertcat(Zs, X, p)
-        dX_new = ca.jtimes(X_new, wrt, seeds)
-        dforce = ca.jtimes(y[0], wrt, seeds)
+        dZ = -ca.mtimes(inv, T_P[:2, :])                   # implicit function theorem
+        dX_new = ca.mtimes(T_Z[2:2 + nx, :], dZ) + T_P[2:2 + nx, :]
+        dforce = ca.mtimes(T_Z[2 + nx:, :], dZ) + T_P[2 + nx:, :]
         body = ca.Function("sens_body", [Zs, X, S, U, p],
-                           [X_new, ca.vec(dX_new), y, dforce.T])
-        Zstar = self._newton_unrolled(X, U, pre, res_s, Zs)
-        out = body(Zstar, X, S, U, p)
-        XS = ca.vertcat(X, ca.vec(S))
-        return ca.Function("radau_sens_step", [XS, U, p],
-                           [ca.vertcat(out[0], out[1]), ca.vertcat(out[2], out[3])],
-                           ["XS", "U", "p"], ["XSf", "y"], {"cse": True})
+                           [X_new, ca.vec(dX_new), y, dforce.T], {"cse": True})
+        nres = self.output_names.index("newton_res")
+        (Xn, dXn, yn, dF, taken), (Xm, Sm, Um, pm) = self._adaptive(
+            "radau_sens", [X, S, U, p], body, (2, nres), X, U, p, pre, Zs, res_s)
+        XSm = ca.MX.sym("XS", nx * (1 + nth))
+        f = ca.Function("inner", [Xm, Sm, Um, pm], [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)])
+        out = f(XSm[:nx], ca.reshape(XSm[nx:], nx, nth), Um, pm)
+        return ca.Function("radau_sens_step", [XSm, Um, pm], list(out),
+                           ["XS", "U", "p"], ["XSf", "y"])
 
     def trajectory(self, n_steps: int) -> ca.Function:
         """(X0, U[7 × n_steps], p) → (X[:, n_steps], y[:, n_steps]) by ``mapaccum``."""

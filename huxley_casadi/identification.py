@@ -343,7 +343,10 @@ class Evaluation:
 class Evaluator:
     """Simulations and sensitivities of all trials of a problem, memoised per ``z``.
 
-    ``stats`` counts evaluations, their wall time and the time inside the simulators.
+    ``ev(z)`` gives the residual and its Jacobian (forward sensitivities: about five plain
+    simulations' worth); ``ev(z, jacobian=False)`` the residual alone (plain simulations),
+    which is what IPOPT's line search needs at trial points it may reject. ``stats``
+    counts both kinds of evaluation, their wall time and the time inside the simulators.
     """
 
     def __init__(self, problem: LeastSquaresProblem):
@@ -359,20 +362,60 @@ class Evaluator:
         for name, (src, ratio) in problem.ties.items():
             T[sn.index(name), problem.space.names.index(src)] += ratio
         self._T = T
-        self._last: Evaluation | None = None
-        self.stats = dict(n_eval=0, n_failed=0, n_fd=0, eval_time=0.0, sim_time=0.0)
+        self._full: Evaluation | None = None
+        self._value: Evaluation | None = None
+        self.interrupted = False
+        self.stats = dict(n_eval=0, n_value=0, n_failed=0, n_fd=0, eval_time=0.0, sim_time=0.0)
 
-    def __call__(self, z) -> Evaluation:
+    @contextlib.contextmanager
+    def interruptible(self):
+        """Inside a CasADi callback: turn Ctrl-C into a flag (CasADi would report the
+        exception as an evaluation error and IPOPT would carry on); the iteration callback
+        then stops IPOPT and :func:`solve_start` raises ``KeyboardInterrupt``."""
+        try:
+            yield
+        except KeyboardInterrupt:
+            self.interrupted = True
+
+    def __call__(self, z, jacobian: bool = True) -> Evaluation:
+        if self.interrupted:
+            return Evaluation(z=np.asarray(z, dtype=float).ravel(), ok=False, message="interrupted")
         z = np.asarray(z, dtype=float).ravel()
-        if self._last is not None and np.array_equal(z, self._last.z):
-            return self._last
+        for memo in (self._full, None if jacobian else self._value):
+            if memo is not None and np.array_equal(z, memo.z):
+                return memo
         t0 = time.perf_counter()
-        ev = self._evaluate(z)
-        self.stats["n_eval"] += 1
+        ev = self._evaluate(z) if jacobian else self._evaluate_value(z)
+        self.stats["n_eval" if jacobian else "n_value"] += 1
         self.stats["n_failed"] += not ev.ok
         self.stats["eval_time"] += time.perf_counter() - t0
-        self._last = ev
+        if jacobian:
+            self._full = ev
+        else:
+            self._value = ev
         return ev
+
+    def _evaluate_value(self, z) -> Evaluation:
+        pb = self.problem
+        try:
+            P = pb.params(z)
+        except ValueError as e:
+            return Evaluation(z=z.copy(), ok=False, message=str(e))
+        rs, Fs = [], []
+        for i, sim in enumerate(self.sims):
+            ts = time.perf_counter()
+            try:
+                F = sim.run(P).force
+            except SimulationError as e:
+                return Evaluation(z=z.copy(), ok=False, message=str(e))
+            finally:
+                self.stats["sim_time"] += time.perf_counter() - ts
+            rs.append(pb.residual.trial_residual(i, F))
+            Fs.append(F)
+        r = np.concatenate(rs)
+        if not np.all(np.isfinite(r)):
+            return Evaluation(z=z.copy(), ok=False, message="non-finite residual")
+        return Evaluation(z=z.copy(), ok=True, r=r, forces=Fs)
 
     def _evaluate(self, z) -> Evaluation:
         pb = self.problem
@@ -407,8 +450,10 @@ class Evaluator:
         self.stats["n_fd"] += len(fd)
         return Evaluation(z=z.copy(), ok=True, r=r, J=J, forces=Fs, fd_trials=tuple(fd))
 
-    def _fd_jacobian(self, sim: Simulator, z, h: float = 1e-6):
-        """Forward differences in z of the robust simulation (fallback only)."""
+    def _fd_jacobian(self, sim: Simulator, z, h: float = 1e-5):
+        """Forward differences in z of the robust simulation (fallback only). The step is
+        a compromise between truncation (O(h)) and the force's Newton-tolerance noise
+        (~1e-8 F_max, i.e. ~1e-3 relative in the derivative at h = 1e-5)."""
         F0 = sim.run(self.problem.params(z)).force
         cols = []
         for j in range(z.size):
@@ -449,9 +494,10 @@ class _Gradient(ca.Callback):
         return ca.Sparsity.dense(1, self.n)
 
     def eval(self, arg):
-        e = self.ev(np.asarray(arg[0]).ravel())
-        g = (e.J.T @ e.r) if e.ok else np.full(self.n, np.nan)
-        return [ca.DM(g).T]
+        with self.ev.interruptible():
+            e = self.ev(np.asarray(arg[0]).ravel())
+            return [ca.DM(e.J.T @ e.r).T if e.ok else ca.DM.nan(1, self.n)]
+        return [ca.DM.nan(1, self.n)]
 
 
 class _Objective(ca.Callback):
@@ -475,7 +521,9 @@ class _Objective(ca.Callback):
         return ca.Sparsity.dense(1, 1)
 
     def eval(self, arg):
-        return [self.ev(np.asarray(arg[0]).ravel()).cost]
+        with self.ev.interruptible():
+            return [self.ev(np.asarray(arg[0]).ravel(), jacobian=False).cost]
+        return [math.nan]
 
     def has_jacobian(self):
         return True
@@ -506,17 +554,19 @@ class _GaussNewton(ca.Callback):
         return ca.Sparsity.upper(self.n)
 
     def eval(self, arg):
-        e = self.ev(np.asarray(arg[0]).ravel())
-        H = e.J.T @ e.J if e.ok else np.full((self.n, self.n), np.nan)
-        return [ca.triu(ca.DM(H))]
+        with self.ev.interruptible():
+            e = self.ev(np.asarray(arg[0]).ravel())
+            H = e.J.T @ e.J if e.ok else np.full((self.n, self.n), np.nan)
+            return [ca.triu(ca.DM(H))]
+        return [ca.triu(ca.DM.nan(self.n, self.n))]
 
 
 class _Iteration(ca.Callback):
     """IPOPT's iteration callback: progress lines and the cost history."""
 
-    def __init__(self, name, n: int, report: Callable[[int, float], None]):
+    def __init__(self, name, n: int, report: Callable[[int, float], None], ev: "Evaluator | None" = None):
         ca.Callback.__init__(self)
-        self.n, self.report, self.k = n, report, 0
+        self.n, self.report, self.k, self.ev = n, report, 0, ev
         self.history: list[float] = []
         self.construct(name, {})
 
@@ -541,11 +591,14 @@ class _Iteration(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        f = float(arg[1])
-        self.history.append(f)
-        self.report(self.k, f)
-        self.k += 1
-        return [0]
+        if self.ev is not None and self.ev.interrupted:
+            return [1]                  # non-zero: IPOPT stops (User_Requested_Stop)
+        with (self.ev.interruptible() if self.ev is not None else contextlib.nullcontext()):
+            f = float(arg[1])
+            self.history.append(f)
+            self.report(self.k, f)
+            self.k += 1
+        return [1 if self.ev is not None and self.ev.interrupted else 0]
 
 
 def build_nlp(ev: Evaluator, options: dict | None = None, iteration: _Iteration | None = None):
@@ -557,7 +610,9 @@ def build_nlp(ev: Evaluator, options: dict | None = None, iteration: _Iteration 
     lam_f = ca.MX.sym("lam_f")
     hess = ca.Function("nlp_hess_l", [z, ca.MX.sym("p", 0), lam_f, ca.MX.sym("lam_g", 0)],
                        [lam_f * gn(z)], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    opts = {"hess_lag": hess, "print_time": False, "ipopt": dict(options or ev.problem.ipopt_options())}
+    # failed evaluations are counted and reported per start; CasADi need not print each one
+    opts = {"hess_lag": hess, "print_time": False, "show_eval_warnings": False,
+            "ipopt": dict(options or ev.problem.ipopt_options())}
     if iteration is not None:
         opts["iteration_callback"] = iteration
     solver = ca.nlpsol("ls_fit", "ipopt", {"x": z, "f": obj(z)}, opts)
@@ -581,7 +636,7 @@ class StartResult:
     accepted: bool               # success, or acceptable-level (then flagged)
     flagged: bool
     iterations: int
-    n_eval: int
+    n_eval: int                  # evaluations with sensitivities (gradient, Hessian)
     n_failed_eval: int
     n_fd: int
     wall_time: float
@@ -590,6 +645,7 @@ class StartResult:
     message: str = ""
     history: list[float] = field(default_factory=list)
     interrupted: bool = False
+    n_value: int = 0             # evaluations of the cost alone (line-search trial points)
 
     @property
     def failed(self) -> bool:
@@ -630,7 +686,7 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
     z0 = np.clip(np.asarray(z0, dtype=float).ravel(), space.z_lower, space.z_upper)
     ev = Evaluator(problem)
     printer = _Printer(problem.label, index, n_starts, progress, stream)
-    it = _Iteration("ls_iteration", space.size, printer)
+    it = _Iteration("ls_iteration", space.size, printer, ev)
     solver, keep = build_nlp(ev, iteration=it)
     interrupted = False
     message = ""
@@ -648,7 +704,9 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
         z, status, iters, message = z0, "Error_In_Evaluation", it.k, _last_line(e)
         if "KeyboardInterrupt" in str(e):
             interrupted = True
-    last = ev(z)
+    if ev.interrupted:
+        raise KeyboardInterrupt
+    last = ev(z, jacobian=False)
     if not last.ok and not message:
         message = last.message
     if not last.ok and status in SUCCESS + ACCEPTABLE:
@@ -663,7 +721,8 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
                        n_eval=ev.stats["n_eval"], n_failed_eval=ev.stats["n_failed"],
                        n_fd=ev.stats["n_fd"], wall_time=time.perf_counter() - t0,
                        eval_time=ev.stats["eval_time"], sim_time=ev.stats["sim_time"],
-                       message=message, history=list(it.history), interrupted=interrupted)
+                       message=message, history=list(it.history), interrupted=interrupted,
+                       n_value=ev.stats["n_value"])
 
 
 def _last_line(e: Exception) -> str:

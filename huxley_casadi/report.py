@@ -388,6 +388,23 @@ def figure_crossval(cv: Mapping, path) -> Path:
 # ---------------------------------------------------------------------------------------
 # the tables
 # ---------------------------------------------------------------------------------------
+def _published(table: Mapping, r: "Results", a):
+    """The article's row for animal ``a`` — only on virtual-lab data, whose animals are the
+    article's (a recording's animal 3 is not the article's animal 3)."""
+    if not r.virtual or not str(a).isdigit():
+        return None
+    return table.get(int(a))
+
+
+def _article_mean_row(label: str, table: Mapping, cols: Sequence[int], shown) -> list[str]:
+    """Mean ± s.d. over the article's animals of the given columns of one of its tables."""
+    out = [label]
+    for j in cols:
+        v = [row[j] for row in table.values()]
+        out.append(f"{shown(j, float(np.mean(v)))} ± {fmt(float(np.std(v, ddof=1)), 2)}")
+    return out
+
+
 def _val(ident: Mapping, name: str):
     sec = "static" if name in STATIC else "dynamic"
     return _num((ident.get(sec) or {}).get(name))
@@ -438,7 +455,7 @@ def table3(r: Results) -> tuple[list, list, list]:
             continue
         vals = [_val(d, n) for n in names]
         rows.append([a] + [_shown(n, v) for n, v in zip(names, vals)] + [fmt(d.get("rmse_rel"))])
-        pub = lemaire2025.TABLE3.get(int(a)) if str(a).isdigit() else None
+        pub = _published(lemaire2025.TABLE3, r, a)
         if pub:
             rows.append([f"{a} (article)"] + [_shown(n, v) for n, v in zip(names, pub[:6])]
                         + [fmt(pub[6])])
@@ -447,8 +464,9 @@ def table3(r: Results) -> tuple[list, list, list]:
     ours = [_num(r.identification[a].get("rmse_rel")) for a in r.animals if a in r.identification]
     m, s = _mean_sd(ours)
     rows.append(["mean ± s.d."] + [""] * len(names) + [_pm(m, s)])
-    rows.append(["article mean ± s.d."] + [""] * len(names)
-                + [f"{PUBLISHED['dynamic_rmse'][0]} ± {PUBLISHED['dynamic_rmse'][1]}"])
+    art = _article_mean_row("article mean ± s.d. (9 animals)", lemaire2025.TABLE3, range(6),
+                            lambda j, v: _shown(names[j], v))
+    rows.append(art + [f"{PUBLISHED['dynamic_rmse'][0]} ± {PUBLISHED['dynamic_rmse'][1]}"])
     return heads, rows, csv_rows
 
 
@@ -545,7 +563,7 @@ def table5(r: Results) -> tuple[list, list, list]:
         if t is not None and all(k in t for k in ("c1", "c2", "c3")):
             rows.append([f"{a} (truth costs)", fmt(t["c1"]), fmt(t["c2"]), fmt(t["c3"]),
                          fmt(t["c2"] / t["c1"] if t["c1"] else None), "", "", "", ""])
-        pub = lemaire2025.TABLE5.get(int(a)) if str(a).isdigit() else None
+        pub = _published(lemaire2025.TABLE5, r, a)
         if pub:
             rows.append([f"{a} (article; c1, c2 in J kg⁻¹ m⁻¹)", fmt(pub[0]), fmt(pub[1]),
                          fmt(pub[2]), fmt(pub[1] / pub[0]), fmt(pub[3]), "", fmt(pub[4]), ""])
@@ -557,14 +575,20 @@ def table5(r: Results) -> tuple[list, list, list]:
                          *(pub[:5] if pub else [None] * 5)])
     vals = [r.energetics[a] for a in r.animals if a in r.energetics]
     if vals:
-        m, s = _mean_sd(v.get("rmse_pct") for v in vals)
-        mw, _ = _mean_sd(v.get("rmse_w_per_kg") for v in vals)
-        mb, _ = _mean_sd(v.get("rmse_bleb_pct") for v in vals)
-        rows.append(["mean (s.d.)", "", "", "", "", _pm(m, s), fmt(mw), "", fmt(mb)])
+        col = lambda key: _pm(*_mean_sd(v.get(key) for v in vals))  # noqa: E731
+        ratios = [v["c2"] / v["c1"] for v in vals if _num(v.get("c1")) and _num(v.get("c2")) is not None]
+        rows.append(["mean ± s.d.", col("c1"), col("c2"), col("c3"), _pm(*_mean_sd(ratios)),
+                     col("rmse_pct"), col("rmse_w_per_kg"), col("force_rmse_rel_pct"),
+                     col("rmse_bleb_pct")])
         p = PUBLISHED
-        rows.append(["article mean (s.d.)", "", "", "", "",
-                     f"{p['met_rmse_pct'][0]} ± {p['met_rmse_pct'][1]}", fmt(p["met_rmse_w"]),
-                     "", fmt(p["bleb_rmse_pct"])])
+        art = _article_mean_row("article mean ± s.d. (9 animals; c1, c2 in J kg⁻¹ m⁻¹)",
+                                lemaire2025.TABLE5, range(3), lambda j, v: fmt(v, 3))
+        ratio = [row[1] / row[0] for row in lemaire2025.TABLE5.values()]
+        rows.append(art + [f"{fmt(float(np.mean(ratio)))} ± {fmt(float(np.std(ratio, ddof=1)), 2)}",
+                           f"{p['met_rmse_pct'][0]} ± {p['met_rmse_pct'][1]}",
+                           fmt(p["met_rmse_w"]),
+                           _pm(*_mean_sd(row[4] for row in lemaire2025.TABLE5.values())),
+                           fmt(p["bleb_rmse_pct"])])
     return heads, rows, csv_rows
 
 

@@ -90,7 +90,7 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
 
 @lru_cache(maxsize=16)
 def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
-             outputs: str = "all", iterations: int = 2, chord: int = 2) -> RadauStepper:
+             outputs: str = "all", iterations: int = 2, chord: int = 1) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
     return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs,
                         iterations=iterations, chord=chord)
@@ -107,14 +107,60 @@ def _compiled_sens_step(stepper: RadauStepper, theta: tuple, jit: bool) -> ca.Fu
     return compiled(f) if jit else f
 
 
+class _Buffered:
+    """A CasADi Function evaluated in place on numpy arrays (``Function.buffer``).
+
+    Converting a long trajectory's outputs from DM to numpy the usual way costs more than
+    simulating it (16 ms of 70 ms for 1 s of trial, measured); binding numpy memory
+    costs nothing. Inputs and outputs are dense; ``outputs`` selects which are returned
+    (copies, so that a later call does not overwrite them).
+    """
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun
+        self._buf, self._eval = fun.buffer()
+        # CasADi memory is column-major: a C-ordered array of the transposed shape
+        self._out = [np.zeros((fun.size2_out(i), fun.size1_out(i))) for i in range(fun.n_out())]
+        for i, o in enumerate(self._out):
+            if not fun.sparsity_out(i).is_dense():
+                raise ValueError(f"{fun.name()}: output {i} is sparse")
+            self._buf.set_res(i, memoryview(o))
+
+    def __call__(self, *args, outputs=None) -> list[np.ndarray]:
+        keep = []
+        for i, a in enumerate(args):
+            a = np.asarray(a, dtype=float)
+            n1, n2 = self.fun.size1_in(i), self.fun.size2_in(i)
+            if a.ndim == 2 and a.shape == (n1, n2):
+                a = a.T
+            elif a.size == n1 and n2 > 1:          # the same column for every map index
+                a = np.broadcast_to(a.ravel(), (n2, n1))
+            elif a.size != n1 * n2:
+                raise ValueError(f"{self.fun.name()}: input {i} has shape {a.shape}, "
+                                 f"expected ({n1}, {n2})")
+            a = np.ascontiguousarray(a).reshape(n2, n1)
+            keep.append(a)                      # alive until the evaluation is done
+            self._buf.set_arg(i, memoryview(a))
+        self._eval()
+        if self._buf.ret():
+            raise RuntimeError(f"{self.fun.name()}: evaluation failed (status {self._buf.ret()})")
+        idx = range(len(self._out)) if outputs is None else outputs
+        return [self._out[i].T.copy() for i in idx]
+
+    def view(self, i: int) -> np.ndarray:
+        """Output ``i`` of the last call, without a copy (overwritten by the next call)."""
+        return self._out[i].T
+
+
 @lru_cache(maxsize=128)
-def _trajectory(stepper: RadauStepper, n_steps: int, jit: bool = True) -> ca.Function:
-    return _compiled_step(stepper, jit).mapaccum("radau_traj", n_steps, [0], [0])
+def _trajectory(stepper: RadauStepper, n_steps: int, jit: bool = True) -> _Buffered:
+    return _Buffered(_compiled_step(stepper, jit).mapaccum("radau_traj", n_steps, [0], [0]))
 
 
 @lru_cache(maxsize=64)
 def _sens_trajectory(stepper: RadauStepper, theta: tuple, n_steps: int, jit: bool = True):
-    return _compiled_sens_step(stepper, theta, jit).mapaccum("radau_sens", n_steps, [0], [0])
+    return _Buffered(_compiled_sens_step(stepper, theta, jit).mapaccum("radau_sens", n_steps,
+                                                                       [0], [0]))
 
 
 def ce_length_bounds(params: Parameters, trial: Trial, force_bound: float = 2.0) -> tuple[float, float]:
@@ -173,6 +219,7 @@ class Simulator:
         self.U = trial.interval_inputs(self.grid, self.pulse_width)
         self.substeps = np.ones(self.base_grid.size - 1, dtype=int)
         self._tier = 0
+        self._settled = False      # a collocation run succeeded with the fast stepper
         self._idas = None
         self._idas_grid = None
         self.build_time = 0.0
@@ -258,18 +305,16 @@ class Simulator:
                           f"the edge of the bond-length grid; widen x_lo/x_hi", RuntimeWarning,
                           stacklevel=3)
 
-    def _get_stepper(self, newton: str, iterations: int = 2, chord: int = 2) -> RadauStepper:
+    def _get_stepper(self, newton: str, iterations: int = 2, chord: int = 1) -> RadauStepper:
         return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton,
                         "all", iterations, chord)
 
     def _tiers(self):
-        """Steppers tried in turn: fast (2 Newton + 2 chord iterations), fast with 8 Newton
-        iterations (for the slow convergence across the kink of the one-sided SEE at its
-        slack length), robust (CasADi rootfinder)."""
+        """Steppers tried in turn: fast (2 Newton + 1 chord iteration, and extra Newton
+        iterations on the steps that need them), robust (CasADi rootfinder)."""
         if self.stepper.newton == "rootfinder":
             return [self.stepper]
-        return [self.stepper, self._get_stepper("unrolled", 8, 0),
-                self._get_stepper("rootfinder")]
+        return [self.stepper, self._get_stepper("rootfinder")]
 
     def _set_substeps(self, substeps: np.ndarray):
         """Integrate base interval i in ``substeps[i]`` equal steps (outputs unchanged)."""
@@ -285,13 +330,14 @@ class Simulator:
         self.Ustep = Ustep
         self.traj = _trajectory(self.stepper, self.grid.size - 1, self.jit)
 
-    def _refinement(self, X: np.ndarray, Y: np.ndarray, z0: float, stepper, params) -> np.ndarray | None:
+    def _refinement(self, z_end: np.ndarray, Y: np.ndarray, z0: float, stepper,
+                    params) -> np.ndarray | None:
         """New substeps where a step moved the material points farther than
         :data:`MAX_DRIFT` (the rates are not resolved), Newton did not converge or the
-        window lagged; None when every step is fine."""
+        window lagged; None when every step is fine. ``z_end``: l̃_CE at the end of every
+        step, ``Y`` the step outputs."""
         names = stepper.output_names
-        N = self.model.N
-        z = np.concatenate([[z0], X[N + 1]])
+        z = np.concatenate([[z0], z_end])
         drift = np.abs(np.diff(z)) * params.s_opt / (2 * params.h)      # units of h
         nres = Y[names.index("newton_res")]
         lag = Y[names.index("lag")]
@@ -325,8 +371,9 @@ class Simulator:
             for attempt in range(MAX_PASSES + 1):
                 traj = (self.traj if stepper is self.stepper else
                         _trajectory(stepper, self.grid.size - 1, stepper.newton == "unrolled"))
-                X, Y = (np.asarray(v) for v in traj(X0, self.Ustep, p))
-                new = (self._refinement(X, Y, z0, stepper, params) if attempt < MAX_PASSES
+                Y, = traj(X0, self.Ustep, p, outputs=[1])
+                new = (self._refinement(traj.view(0)[self.model.N + 1], Y, z0, stepper, params)
+                       if attempt < MAX_PASSES
                        else None)
                 if new is None:
                     break
@@ -336,7 +383,9 @@ class Simulator:
             if np.all(nres <= RESIDUAL_TOL) and np.all(Y[names.index("lag")] <= stepper.band):
                 stats["newton"] = stepper.newton
                 stats["iterations"] = (stepper.iterations, stepper.chord)
+                stats["newton_extra"] = int(np.sum(Y[names.index("newton_extra")]))
                 self._tier = tiers.index(stepper)
+                self._settled = self._tier == 0
                 break
             stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
                                  f"{int(self.substeps.sum())} steps")
@@ -364,7 +413,7 @@ class Simulator:
             c0 = k * z0 * l_opt - mdl.grid.x_lo
             X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0, 0, 0, 0)
             # the SX trajectory (a compiled one has no derivatives)
-            traj = _trajectory(self.stepper, self.grid.size - 1, False)
+            traj = _trajectory(self.stepper, self.grid.size - 1, False).fun
             _, Y = traj(X0, self.Ustep, p)
             y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[3, 0], c0, p)
             Y = ca.horzcat(y0, Y[: len(HuxleyModel.OUTPUTS), :])
@@ -438,31 +487,47 @@ class Simulator:
         return np.asarray(f).ravel(), np.asarray(J)
 
     def _collocation_sensitivities(self, params: Parameters, names: tuple):
-        # the nominal run fixes the substeps and the Newton tier the trial needs
+        """The compiled sensitivity trajectory on the current integration grid. A nominal
+        run first fixes the substeps and the stepper tier the trial needs — but only when
+        this simulator has not run yet, or when the sensitivity run shows that the grid
+        does not suit these parameters (a step drifted too far or did not converge): in
+        an optimisation the parameters change little between evaluations, so the
+        sensitivity pass alone usually suffices."""
         z0, g0 = self.initial_state(params)
-        _, stats = self._run_collocation(params, z0, g0, params.to_vector())
+        p = params.to_vector()
+        if not self._settled:
+            self._nominal_for_sensitivities(params, z0, g0, p)
+        for attempt in range(2):
+            # the force-only stepper: energetics outputs are neither needed nor differentiated
+            stepper = _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
+                               "force", self.stepper.iterations, self.stepper.chord)
+            X0 = stepper.initial_state(z0, g0, params)
+            S0 = self._initial_sensitivity(params, z0, names)
+            traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)
+            Y, = traj(np.concatenate([X0, S0.ravel(order="F")]), self.Ustep, p, outputs=[1])
+            onames = stepper.output_names
+            nres = Y[onames.index("newton_res")]
+            lag = Y[onames.index("lag")]
+            z_end = traj.view(0)[self.model.N + 1]
+            ok = np.all(nres <= RESIDUAL_TOL) and np.all(lag <= stepper.band)
+            if ok and self._refinement(z_end, Y, z0, stepper, params) is None:
+                break
+            if attempt == 0:
+                self._nominal_for_sensitivities(params, z0, g0, p)
+        else:
+            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities: Newton "
+                                  f"residual {np.nanmax(nres):.3g} or window lag "
+                                  f"{np.nanmax(lag):.3g} h out of bounds")
+        force = np.concatenate([[self._force0(params, z0, g0, X0)], Y[0]])
+        dforce = np.vstack([self._dforce0(params, z0, S0), Y[len(onames):].T])
+        return force[self.sample_index], dforce[self.sample_index]
+
+    def _nominal_for_sensitivities(self, params, z0, g0, p):
+        _, stats = self._run_collocation(params, z0, g0, p)
         if stats["newton"] != "unrolled":
             raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
                                   f"the unrolled stepper; this run needed {stats['newton']} "
                                   f"({stats.get('fallback', '')})")
-        # the force-only stepper: the energetics outputs are neither needed nor differentiated
-        stepper = _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
-                           "force", *stats["iterations"])
-        X0 = stepper.initial_state(z0, g0, params)
-        S0 = self._initial_sensitivity(params, z0, names)
-        traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)
-        _, Y = traj(np.concatenate([X0, S0.ravel(order="F")]), self.Ustep, params.to_vector())
-        Y = np.asarray(Y)
-        onames = stepper.output_names
-        nres = Y[onames.index("newton_res")]
-        lag = Y[onames.index("lag")]
-        if np.any(nres > RESIDUAL_TOL) or np.any(lag > stepper.band):
-            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities: Newton "
-                                  f"residual {nres.max():.3g} or window lag {lag.max():.3g} h out "
-                                  f"of bounds")
-        force = np.concatenate([[self._force0(params, z0, g0, X0)], Y[0]])
-        dforce = np.vstack([self._dforce0(params, z0, S0), Y[len(onames):].T])
-        return force[self.sample_index], dforce[self.sample_index]
 
     def _force0(self, params, z0, g0, X0):
         y0 = self.model.output_function(np.concatenate([X0[: self.model.N], [g0]]), z0,

@@ -23,9 +23,9 @@ rerunning the same command resumes: finished animals are skipped, an interrupted
 identification continues from its checkpoint (finished starts are kept). ``fresh=True``
 redoes everything.
 
-``quick=True`` runs a reduced study (:data:`QUICK`): the first three animals (unless
+``quick=True`` runs a reduced study (:data:`QUICK`): the first two animals (unless
 ``animals`` are given), a subset of the trials of each (:func:`quick_trials`, written to
-``DIR/quick_data.h5``), one start per fit, at most two static/dynamic rounds. It shows the whole pipeline and report in minutes; its
+``DIR/quick_data.h5``), one start per fit, one static/dynamic round. It shows the whole pipeline and report in minutes; its
 numbers are not the article's procedure (fewer trials constrain the dynamic parameters
 less).
 """
@@ -49,15 +49,20 @@ import numpy as np
 
 from .errors import SolverFailure, UserError
 
-#: the reduced study of ``--quick``
+#: the reduced study of ``--quick``. One round: the static fit uses the literature prior
+#: of the dynamic parameters (problems.dynamic.PRIOR) and is not redone with the fitted
+#: ones, which biases F_max by the few per cent the 100-Hz plateau depends on τ_act,
+#: τ_deact and κ — acceptable for a demonstration, not for results.
 QUICK = dict(
     starts=1,               # dynamic starts
     static_starts=1,        # static starts
-    max_rounds=2,           # static/dynamic alternations
-    animals=3,              # the first animals of the file, unless --animals says otherwise
-    # per animal: every force–length trial (the static fit is cheap), the force–frequency
-    # trials nearest these stimulation rates [Hz], the con/ecc sinusoid pairs nearest these
+    max_rounds=1,           # static/dynamic alternations
+    animals=2,              # the first animals of the file, unless --animals says otherwise
+    # per animal: the force–length trials nearest these offsets from l_MTC,opt [m] (the
+    # whole range, two of them long enough for passive force), the force–frequency trials
+    # nearest these stimulation rates [Hz], the con/ecc sinusoid pairs nearest these
     # (amplitude [m], frequency [Hz]) conditions, and every metabolic trial
+    force_length_offsets=(-1.0e-3, -0.25e-3, 0.25e-3, 0.75e-3),
     force_frequency_rates=(30.0, 100.0),
     sinusoids=((0.25e-3, 2.0), (0.50e-3, 3.0)),
 )
@@ -134,14 +139,22 @@ def _nearest(trials, score):
 def quick_trials(trials: Sequence) -> list:
     """The trials of one animal that the quick study keeps (see :data:`QUICK`).
 
-    Selection by kind and condition attributes (``meta``: ``pulse_rate``, ``amplitude``,
-    ``frequency``, ``phase``), so that it works on any recording: every force–length and
-    metabolic trial; the force–frequency trials nearest each rate of
-    ``QUICK["force_frequency_rates"]``; per condition of ``QUICK["sinusoids"]`` the
-    nearest concentric and eccentric sinusoid. Trials without the attributes count as
-    farthest; protocol order is kept.
+    Selection by kind and condition attributes (``meta``: ``offset``, ``pulse_rate``,
+    ``amplitude``, ``frequency``, ``phase``), so that it works on any recording: the
+    force–length trials nearest each offset of ``QUICK["force_length_offsets"]`` (all of
+    them when they carry no ``offset``); every metabolic trial; the force–frequency
+    trials nearest each rate of ``QUICK["force_frequency_rates"]``; per condition of
+    ``QUICK["sinusoids"]`` the nearest concentric and eccentric sinusoid. Trials without
+    an attribute count as farthest, ties go to the first name in sort order; protocol
+    order is kept.
     """
     keep = set()
+    fl = [tr for tr in trials if tr.kind == "force_length"]
+    if fl and all("offset" in tr.meta for tr in fl):
+        for off in QUICK["force_length_offsets"]:
+            keep.add(_nearest(fl, lambda t: abs(float(t.meta["offset"]) - off)).name)
+    else:
+        keep.update(tr.name for tr in fl)
     ff = [tr for tr in trials if tr.kind == "force_frequency"]
     for rate in QUICK["force_frequency_rates"]:
         tr = _nearest(ff, lambda t: abs(float(t.meta.get("pulse_rate", math.inf)) - rate))
@@ -155,7 +168,7 @@ def quick_trials(trials: Sequence) -> list:
                           + abs(float(t.meta.get("frequency", math.inf)) - freq) / freq)
             if tr is not None:
                 keep.add(tr.name)
-    return [tr for tr in trials if tr.kind in ("force_length", "metabolic") or tr.name in keep]
+    return [tr for tr in trials if tr.kind == "metabolic" or tr.name in keep]
 
 
 def _sha256(path) -> str:

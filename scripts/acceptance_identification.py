@@ -183,11 +183,13 @@ def main(argv=None) -> int:
         print(f"animal {k}: RMSE_rel {d['rmse_rel']:.3f} % (truth {j['floor']:.3f} %), static "
               f"{'ok' if j['static_ok'] else 'NOT ok'}, dynamic {'ok' if j['dynamic_ok'] else 'NOT ok'}, "
               f"{timing[k] / 60:.1f} min", flush=True)
-    text = report(results, judged, timing, args)
-    Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.doc).write_text(text)
-    Path(args.out, "acceptance.json").write_text(json.dumps(
-        {k: {**j, "wall_time": timing[k]} for k, j in judged.items()}, indent=1, default=float))
+        # the report so far, after every animal (a long run can be stopped and resumed)
+        text = report(results, judged, timing, args)
+        Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.doc).write_text(text)
+        Path(args.out, "acceptance.json").write_text(json.dumps(
+            {kk: {**jj, "wall_time": timing[kk]} for kk, jj in judged.items()}, indent=1,
+            default=float))
     print(text)
     if args.crossval and len(results) > 1:
         from huxley_casadi.commands.crossval import main as cv_main

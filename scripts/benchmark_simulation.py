@@ -35,6 +35,23 @@ def bench_trial(p: hc.Parameters) -> hc.Trial:
     return hc.Trial(t=t, l_mtc=l, pulse_times=pulses, name="sin_0.50mm_2Hz_con_1s")
 
 
+def reference_loop() -> float:
+    """Wall time of a fixed pure-Python workload: machines differ by factors of 3-4 here."""
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(10_000_000):
+        s += i
+    return time.perf_counter() - t0
+
+
+def truncated(tr: hc.Trial, duration: float) -> hc.Trial:
+    """The first ``duration`` seconds of ``tr`` (for the slow scipy baseline)."""
+    keep = tr.t <= tr.t[0] + duration + 1e-12
+    return hc.Trial(t=tr.t[keep], l_mtc=tr.l_mtc[keep],
+                    pulse_times=tr.pulse_times[tr.pulse_times < tr.t[keep][-1]],
+                    name=f"{tr.name} (first {duration:g} s)")
+
+
 def best_of(f, repeat):
     ts = []
     for _ in range(repeat):
@@ -48,6 +65,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-scipy", action="store_true", help="skip the (slow) scipy baseline")
+    ap.add_argument("--scipy-duration", type=float, default=None, metavar="S",
+                    help="simulate only the first S seconds with scipy (it takes minutes per "
+                         "simulated second); its time is reported per simulated second "
+                         "(default: the whole trial)")
     ap.add_argument("--out", type=Path, help="also write the report to this file")
     args = ap.parse_args(argv)
     p = hc.Parameters.virtual_animal(1)
@@ -57,7 +78,9 @@ def main(argv=None) -> int:
              f"Python {platform.python_version()}, {os.cpu_count()} cores)",
              f"trial: {tr.name}, {T:.2f} s simulated, {tr.t.size} samples, animal 1",
              f"load average at start: {os.getloadavg()[0]:.2f} (other work on the machine "
-             f"slows every figure below)", ""]
+             f"slows every figure below)",
+             f"machine reference (to compare figures across machines): {reference_loop():.2f} s "
+             f"for a pure-Python loop of 1e7 additions", ""]
 
     def say(s=""):
         print(s, flush=True)
@@ -81,7 +104,8 @@ def main(argv=None) -> int:
     sim = hc.Simulator(tr)
     t_compile = time.perf_counter() - t0
     r = sim.run(p)
-    say(f"model build (SX step, {stepper.step.n_instructions()} instructions): {t_build:.2f} s; "
+    say(f"model build (SX step, {stepper.fused_instructions['radau']} instructions without the "
+        f"extra Newton iterations): {t_build:.2f} s; "
         f"compile (gcc, cold cache): {t_compile:.2f} s; later builds load the cached library")
     t0 = time.perf_counter()
     hc.Simulator(tr)
@@ -90,7 +114,8 @@ def main(argv=None) -> int:
     tmin, tmed, r = best_of(lambda: sim.run(p), args.repeat)
     say(f"collocation (Radau IIA, moving window, compiled): {tmin / T * 1e3:.1f} ms per simulated s "
         f"(median {tmed / T * 1e3:.1f}); states {r.n_states} (window of {sim.model.N} points + γ + l_CE); "
-        f"steps {r.stats['steps']}; max residual {r.max_residual / p.F_max:.1e} F_max")
+        f"steps {r.stats['steps']} ({r.stats['newton_extra']} extra Newton iterations in all); "
+        f"max residual {r.max_residual / p.F_max:.1e} F_max")
     sim_vm = hc.Simulator(tr, jit=False)
     tmin_vm, _, _ = best_of(lambda: sim_vm.run(p), max(1, args.repeat // 2))
     say(f"collocation in the CasADi VM (no compile): {tmin_vm / T * 1e3:.1f} ms per simulated s "
@@ -101,10 +126,15 @@ def main(argv=None) -> int:
         f"simulated s (unrolled + pruned + compiled wins {trf / tmin:.0f}×)")
     sim.sensitivities(p, hc.DYNAMIC)           # compile the sensitivity step (cold)
     ts, tsm, (f, J) = best_of(lambda: sim.sensitivities(p, hc.DYNAMIC), args.repeat)
-    ts_only = ts - tmin    # sensitivities() runs the nominal trajectory first
-    say(f"forward sensitivities w.r.t. {', '.join(hc.DYNAMIC)}: {ts / T * 1e3:.1f} ms per simulated s "
-        f"including the nominal run; the sensitivity pass alone {ts_only / tmin:.1f}× a simulation "
-        f"(target ≤ 5×)")
+    ratio = ts / tmin
+    fresh = hc.Simulator(tr)
+    t0 = time.perf_counter()
+    fresh.sensitivities(p, hc.DYNAMIC)
+    t_first = time.perf_counter() - t0
+    say(f"forward sensitivities w.r.t. {', '.join(hc.DYNAMIC)} (force and its 6 derivatives): "
+        f"{ts / T * 1e3:.1f} ms per simulated s (median {tsm / T * 1e3:.1f}), {ratio:.1f}× a "
+        f"simulation (target ≤ 5×); the first call of a new Simulator also runs the nominal "
+        f"trajectory once to fix its substeps: {t_first / T * 1e3:.1f} ms")
     say("")
     t0 = time.perf_counter()
     si = hc.Simulator(tr, "idas", params_for_grid=p)
@@ -116,17 +146,19 @@ def main(argv=None) -> int:
         f"steps {ri.stats.get('nsteps')}; |F_IDAS − F_colloc| ≤ {err:.1e} F_max")
     if not args.no_scipy:
         from scipy_baseline import simulate_scipy
+        ts_tr = tr if args.scipy_duration is None else truncated(tr, args.scipy_duration)
+        Ts = ts_tr.duration
         t0 = time.perf_counter()
-        fs_, info = simulate_scipy(p, tr)
-        tsp = time.perf_counter() - t0
-        err_s = np.max(np.abs(fs_ - ri.force)) / p.F_max
-        say(f"scipy solve_ivp (BDF, same grid as IDAS, l_CE by brentq in every RHS call): "
-            f"{tsp / T:.1f} s per simulated s; {info['nfev']} RHS evaluations; "
-            f"|F_scipy − F_IDAS| ≤ {err_s:.1e} F_max")
+        fs_, info = simulate_scipy(p, ts_tr)
+        tsp = (time.perf_counter() - t0) / Ts * T      # per simulated second, like the others
+        err_s = np.max(np.abs(fs_ - ri.force[:fs_.size])) / p.F_max
+        say(f"scipy solve_ivp (BDF, same grid as IDAS, l_CE by brentq in every RHS call; "
+            f"{Ts:.2f} s simulated): {tsp / T:.1f} s per simulated s; {info['nfev']} RHS "
+            f"evaluations; |F_scipy − F_IDAS| ≤ {err_s:.1e} F_max")
         say(f"ratio scipy / collocation: {tsp / tmin:.0f}× (target ≥ 50×)")
     say("")
     say(f"targets: ≤ 50 ms per simulated s → {tmin / T * 1e3:.1f} ms; sensitivities ≤ 5× → "
-        f"{ts_only / tmin:.1f}×")
+        f"{ratio:.1f}×")
     if old is None:
         os.environ.pop("HUXLEY_CASADI_CACHE", None)
     else:

@@ -208,6 +208,7 @@ def test_a_failed_start_is_reported_and_does_not_spoil_the_result(monkeypatch, t
 
 def test_resume_from_checkpoint_after_ctrl_c(tmp_path, monkeypatch, dyn_problem, near_truth_fit):
     z_true = near_truth_fit[1]
+    dyn_problem = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 3}})
     starts = np.array([z_true + 0.05, z_true - 0.05, z_true + np.r_[0.05, -0.05, 0, 0, 0, 0]])
     path = tmp_path / "ckpt.json"
     real = idf.solve_start
@@ -239,7 +240,7 @@ def test_resume_from_checkpoint_after_ctrl_c(tmp_path, monkeypatch, dyn_problem,
 def test_starts_in_spawned_processes_match_serial(dyn_problem, near_truth_fit):
     z_true = near_truth_fit[1]
     starts = np.array([z_true + 0.1, z_true - 0.1])
-    pb = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 3}})
+    pb = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 2}})
     par = idf.run_starts(pb, starts, workers=2)
     ser = []
     for i, z in enumerate(starts):      # fresh simulators, as in a new worker process
@@ -290,7 +291,7 @@ def test_identifiability_of_a_linear_model_and_its_weak_direction():
 # -- the scripts ----------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def tiny_recording(tmp_path_factory, truth):
-    """Two virtual animals with 4 force–length and 2 dynamic trials each, noisy."""
+    """Two virtual animals with 3 force–length and 2 dynamic trials each, noisy."""
     from huxley_casadi.io import Animal, write_animals
 
     path = tmp_path_factory.mktemp("rec") / "tiny.h5"
@@ -298,7 +299,7 @@ def tiny_recording(tmp_path_factory, truth):
     for k in (1, 2):
         P = hc.Parameters.virtual_animal(k)
         fl = [isometric_trial(P, offset=d, rate=100.0, train=0.3, rest=0.1, after=0.02,
-                              name=f"fl_{d * 1e3:+.2f}mm") for d in (0.0, 0.25e-3, 0.5e-3, 0.75e-3)]
+                              name=f"fl_{d * 1e3:+.2f}mm") for d in (0.0, 0.5e-3, 0.75e-3)]
         dyn = [sinusoid_trial(P, amplitude=0.25e-3, frequency=4.0, n_pulses=4, phase=ph, cycles=1)
                for ph in ("con", "ecc")]
         trials = (_measured(P, fl, NOISE, seed=k, kind="force_length")

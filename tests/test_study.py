@@ -59,10 +59,10 @@ def test_quick_trials_follow_the_conditions():
     P = hc.Parameters.virtual_animal(4)
     trials = protocol.protocol_trials(P)
     names = [tr.name for tr in study.quick_trials(trials)]
-    fl = [tr.name for tr in trials if tr.kind == "force_length"]
     met = [tr.name for tr in trials if tr.kind == "metabolic"]
-    assert names == fl + ["ff_030Hz", "ff_100Hz", "sin_0.25mm_2Hz_con", "sin_0.25mm_2Hz_ecc",
-                          "sin_0.50mm_3Hz_con", "sin_0.50mm_3Hz_ecc"] + met
+    assert names == ["fl_-1.00mm", "fl_-0.25mm", "fl_+0.25mm", "fl_+0.75mm", "ff_030Hz",
+                     "ff_100Hz", "sin_0.25mm_2Hz_con", "sin_0.25mm_2Hz_ecc",
+                     "sin_0.50mm_3Hz_con", "sin_0.50mm_3Hz_ecc"] + met
     # without the 30-Hz trial the nearest rate is taken; protocol order is kept
     names = [tr.name for tr in study.quick_trials([t for t in trials if t.name != "ff_030Hz"])]
     assert "ff_020Hz" in names and "ff_030Hz" not in names
@@ -72,8 +72,10 @@ def test_quick_data_is_written_once(tiny, tmp_path):
     p = study.write_quick_data(tiny, tmp_path / "q.h5", [2])
     a = load_animals(p)
     assert list(a) == [2]
-    # the tiny set has one sinusoid: it is nearest to both quick conditions
-    assert a[2].trial_names == list(TINY)
+    # the tiny set has one sinusoid (nearest to both quick conditions) and force–length
+    # trials at -0.5, 0 and +0.5 mm: -0.5 is nearest to -1.0 and -0.25 mm, +0.5 to
+    # +0.75 mm, and for +0.25 mm the tie of 0 and +0.5 goes to the first name in order
+    assert a[2].trial_names == [n for n in TINY if n != "fl_0.00mm"]
     assert read_provenance(p)["truth"]["2"] == read_provenance(tiny)["truth"]["2"]
     mtime = p.stat().st_mtime_ns
     study.write_quick_data(tiny, p, [2])
@@ -86,7 +88,7 @@ def test_options_are_checked(tiny):
     with pytest.raises(UserError, match="--starts"):
         study.StudyOptions(data=str(tiny), starts=0).resolved()
     o = study.StudyOptions(data=str(tiny), quick=True).resolved()
-    assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 2)
+    assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 1)
     o = study.StudyOptions(data=str(tiny)).resolved()
     assert (o.starts, o.static_starts, o.max_rounds) == (4, 4, 4)
 
@@ -248,7 +250,7 @@ def test_quick_study(tiny, tmp_path):
     out = tmp_path / "q"
     out.mkdir()
     study.write_quick_data(tiny, out / study.QUICK_DATA, [2])
-    fake_identification(out / study.IDENT_DIR, out / study.QUICK_DATA, (2,), max_rounds=2)
+    fake_identification(out / study.IDENT_DIR, out / study.QUICK_DATA, (2,), max_rounds=1)
     rc = cli.main(["study", "--quick", "--data", str(tiny), "--out", str(out), "--animals", "2",
                    "--workers", "1", "--quiet"])
     assert rc == 0

@@ -35,12 +35,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: %(default)s)")
     p.add_argument("--quick", action="store_true",
                    help=f"reduced study: the first {QUICK['animals']} animals (or --animals), "
-                        f"per animal every force-length and metabolic trial, "
-                        f"the force-frequency trials nearest "
+                        f"per animal the force-length trials nearest "
+                        f"{', '.join(f'{o * 1e3:+g}' for o in QUICK['force_length_offsets'])} mm, "
+                        f"every metabolic trial, the force-frequency trials nearest "
                         f"{', '.join(f'{r:g}' for r in QUICK['force_frequency_rates'])} Hz and "
                         f"the con/ecc sinusoids nearest "
                         f"{', '.join(f'({a * 1e3:g} mm, {f:g} Hz)' for a, f in QUICK['sinusoids'])}; "
-                        f"{QUICK['starts']} start per fit, at most {QUICK['max_rounds']} rounds")
+                        f"{QUICK['starts']} start per fit, {QUICK['max_rounds']} static/dynamic round")
     p.add_argument("--animals", type=_animals, default=None, metavar="IDS",
                    help="animals to include, e.g. '1-9' or '2,5' (default: every animal of "
                         "the file; --quick: the first ones)")
@@ -111,6 +112,9 @@ def run(args) -> int:
         return 0
     lines = "; ".join(f"{'animal ' + str(e['animal']) + ' ' if e.get('animal') else ''}"
                       f"{e['stage']}: {e['message']}" for e in s.errors)
+    internal = [e for e in s.errors if e["kind"] == "internal"]
+    if internal:           # a bug, not bad input nor a solver failure: its traceback is logged
+        raise RuntimeError(f"internal error ({lines}); tracebacks in {args.out}/logs/")
     if s.exit_code == 1:
         raise UserError(f"{len(s.errors)} stage(s) failed: {lines}")
     raise SolverFailure(f"{len(s.errors)} stage(s) failed: {lines}")
