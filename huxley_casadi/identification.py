@@ -59,7 +59,18 @@ from .trial import Trial
 
 #: IPOPT statuses that count as converged, and those accepted but flagged
 SUCCESS = ("Solve_Succeeded",)
-ACCEPTABLE = ("Solved_To_Acceptable_Level",)
+ACCEPTABLE = ("Solved_To_Acceptable_Level", "Stalled_Cost")
+
+#: Our own stop for a least-squares cost that no longer decreases (IPOPT's acceptable-level
+#: test uses an absolute change in f for f < 1, far too strict for the dynamic cost, where
+#: f = ½ RMSE² ≈ 0.1–1, and loose for none): after STALL_WINDOW iterations whose best cost
+#: is within max(STALL_RTOL·f, STALL_ATOL) of the cost f before them, the start stops with
+#: status "Stalled_Cost" — accepted and flagged, like an acceptable-level stop. RTOL 1e-4
+#: in f is 5e-5 relative in RMSE; ATOL 1e-6 in f (RMSE in %) is what matters for the tiny
+#: static costs (RMSE ~0.01 %: 1e-4 percentage points, i.e. 1e-6 F_max, over 5 iterations).
+STALL_WINDOW = 5
+STALL_RTOL = 1e-4
+STALL_ATOL = 1e-6
 
 #: Default IPOPT options (the Hessian is the Gauss–Newton one, given through hess_lag).
 #: The simulated forces carry a small discretisation ripple in some parameters (a CE that
@@ -291,7 +302,8 @@ class LeastSquaresProblem:
                              self.space.transforms, self.space.refs, self.sens_names,
                              sorted(self.ties.items()), sorted(self.ipopt_options().items(),
                                                                 key=lambda kv: kv[0]),
-                             self.method, type(self.residual).__name__]).encode())
+                             self.method, type(self.residual).__name__,
+                             [STALL_WINDOW, STALL_RTOL, STALL_ATOL]]).encode())
         h.update(self.residual.digest().encode())
         return h.hexdigest()[:20]
 
@@ -564,9 +576,13 @@ class _GaussNewton(ca.Callback):
 class _Iteration(ca.Callback):
     """IPOPT's iteration callback: progress lines and the cost history."""
 
-    def __init__(self, name, n: int, report: Callable[[int, float], None], ev: "Evaluator | None" = None):
+    def __init__(self, name, n: int, report: Callable[[int, float], None], ev: "Evaluator | None" = None,
+                 stall: tuple[int, float, float] | None | str = "default"):
         ca.Callback.__init__(self)
+        if stall == "default":          # read at construction (the module's current values)
+            stall = (STALL_WINDOW, STALL_RTOL, STALL_ATOL)
         self.n, self.report, self.k, self.ev = n, report, 0, ev
+        self.stall, self.stalled = stall, False
         self.history: list[float] = []
         self.construct(name, {})
 
@@ -598,7 +614,15 @@ class _Iteration(ca.Callback):
             self.history.append(f)
             self.report(self.k, f)
             self.k += 1
-        return [1 if self.ev is not None and self.ev.interrupted else 0]
+            self.stalled = self._stalled()
+        return [1 if self.stalled or (self.ev is not None and self.ev.interrupted) else 0]
+
+    def _stalled(self) -> bool:
+        if self.stall is None or len(self.history) <= self.stall[0]:
+            return False
+        w, rtol, atol = self.stall
+        before, best = self.history[-w - 1], min(self.history[-w:])
+        return math.isfinite(before) and before - best <= max(rtol * abs(before), atol)
 
 
 def build_nlp(ev: Evaluator, options: dict | None = None, iteration: _Iteration | None = None):
@@ -698,6 +722,10 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
         st = solver.stats()
         status = str(st.get("return_status", "unknown"))
         iters = int(st.get("iter_count", it.k))
+        if it.stalled and status == "User_Requested_Stop":
+            status = "Stalled_Cost"
+            message = (f"cost decreased by less than max({it.stall[1]:g} relative, "
+                       f"{it.stall[2]:g}) over the last {it.stall[0]} iterations")
     except KeyboardInterrupt:
         raise
     except RuntimeError as e:          # an exception escaped the callbacks

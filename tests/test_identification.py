@@ -189,6 +189,35 @@ def _failing_above(monkeypatch, f1_max):
     monkeypatch.setattr(hc.Simulator, "sensitivities", sens2)
 
 
+def test_the_stall_test_stops_on_a_flat_cost_only():
+    seen = []
+    it = idf._Iteration("stall_test", 2, lambda k, f: seen.append(k), stall=(3, 1e-4, 1e-9))
+    steady = [1.0, 0.5, 0.25, 0.125, 0.0625]          # halving: never stalled
+    assert [it.eval([None, f])[0] for f in steady] == [0] * 5 and not it.stalled
+    flat = [0.0625 * (1 - 1e-5 * k) for k in (1, 2, 3)]   # three iterations gaining 3e-5
+    assert [it.eval([None, f])[0] for f in flat] == [0, 0, 1] and it.stalled
+    assert seen == list(range(8))
+    # a tiny cost that still halves is progress in relative terms, but not above ATOL
+    small = [1e-8 / 2 ** k for k in range(6)]
+    it_r = idf._Iteration("stall_rel", 2, lambda k, f: None, stall=(3, 1e-4, 0.0))
+    assert [it_r.eval([None, f])[0] for f in small] == [0] * 6
+    it_a = idf._Iteration("stall_abs", 2, lambda k, f: None, stall=(3, 1e-4, 1e-8))
+    assert [it_a.eval([None, f])[0] for f in small] == [0, 0, 0, 1, 1, 1]
+    # without the test, a flat cost never stops
+    it2 = idf._Iteration("stall_off", 2, lambda k, f: None, stall=None)
+    assert all(it2.eval([None, 1.0])[0] == 0 for _ in range(10))
+
+
+def test_a_stalled_start_is_accepted_flagged_and_says_why(monkeypatch, dyn_problem, near_truth_fit):
+    monkeypatch.setattr(idf, "STALL_RTOL", 2.0)       # any cost "stalls": stop after the window
+    monkeypatch.setattr(idf, "STALL_WINDOW", 2)
+    z0 = near_truth_fit[1] + np.log([1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
+    r = idf.solve_start(dyn_problem, z0)
+    assert r.status == "Stalled_Cost" and r.accepted and r.flagged and not r.success
+    assert r.iterations == 2 and "over the last 2 iterations" in r.message
+    assert np.isfinite(r.cost)
+
+
 def test_a_failed_start_is_reported_and_does_not_spoil_the_result(monkeypatch, truth, dyn_problem,
                                                                   near_truth_fit):
     _failing_above(monkeypatch, 1000.0)
