@@ -301,8 +301,15 @@ def test_regenerate_a_subset_from_the_seed(tmp_path, lab, prov):
         for f in ("t", "l_mtc", "force", "pulse_times"):
             np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=0, atol=1e-12)
         assert a.meta.keys() == b.meta.keys()
+        # conditions are exact; the measured power (p_met) comes from simulated first-cycle
+        # means, reproducible to the simulator's solution tolerance, not to the last bit:
+        # the shipped file predates the adaptive Newton of 2026-12-16, which moved p_met by
+        # 4e-14 relative. A generator change (noise streams, r_F, c1–c3) moves it by > 1e-3.
         for key, v in a.meta.items():
-            assert v == pytest.approx(b.meta[key], abs=1e-12), key
+            if isinstance(v, str):
+                assert v == b.meta[key], key
+            else:
+                assert v == pytest.approx(b.meta[key], rel=1e-10, abs=1e-12), key
     assert read_provenance(out)["truth"]["3"]["c1"] == prov["truth"]["3"]["c1"]
 
 
