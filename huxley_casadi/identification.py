@@ -62,9 +62,10 @@ SUCCESS = ("Solve_Succeeded",)
 ACCEPTABLE = ("Solved_To_Acceptable_Level", "Stalled_Cost")
 
 #: Our own stop for a least-squares cost that no longer decreases (IPOPT's acceptable-level
-#: test uses an absolute change in f for f < 1, far too strict for the dynamic cost, where
-#: f = ½ RMSE² ≈ 0.1–1, and loose for none): after STALL_WINDOW iterations whose best cost
-#: is within max(STALL_RTOL·f, STALL_ATOL) of the cost f before them, the start stops with
+#: test uses an absolute change in f for f < 1: far too strict for the dynamic cost, where
+#: f = ½ RMSE² ≈ 0.1–1): after STALL_WINDOW iterations whose best cost is within
+#: tol = max(STALL_RTOL·f, STALL_ATOL) of the cost f before them, and whose last cost is not
+#: above f + tol (IPOPT returns the last iterate, not the best), the start stops with
 #: status "Stalled_Cost" — accepted and flagged, like an acceptable-level stop. RTOL 1e-4
 #: in f is 5e-5 relative in RMSE; ATOL 1e-6 in f (RMSE in %) is what matters for the tiny
 #: static costs (RMSE ~0.01 %: 1e-4 percentage points, i.e. 1e-6 F_max, over 5 iterations).
@@ -303,7 +304,7 @@ class LeastSquaresProblem:
                              sorted(self.ties.items()), sorted(self.ipopt_options().items(),
                                                                 key=lambda kv: kv[0]),
                              self.method, type(self.residual).__name__,
-                             [STALL_WINDOW, STALL_RTOL, STALL_ATOL]]).encode())
+                             [STALL_WINDOW, STALL_RTOL, STALL_ATOL, "last <= before + tol"]]).encode())
         h.update(self.residual.digest().encode())
         return h.hexdigest()[:20]
 
@@ -622,7 +623,8 @@ class _Iteration(ca.Callback):
             return False
         w, rtol, atol = self.stall
         before, best = self.history[-w - 1], min(self.history[-w:])
-        return math.isfinite(before) and before - best <= max(rtol * abs(before), atol)
+        tol = max(rtol * abs(before), atol)
+        return math.isfinite(before) and before - best <= tol and self.history[-1] <= before + tol
 
 
 def build_nlp(ev: Evaluator, options: dict | None = None, iteration: _Iteration | None = None):

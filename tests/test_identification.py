@@ -203,6 +203,9 @@ def test_the_stall_test_stops_on_a_flat_cost_only():
     assert [it_r.eval([None, f])[0] for f in small] == [0] * 6
     it_a = idf._Iteration("stall_abs", 2, lambda k, f: None, stall=(3, 1e-4, 1e-8))
     assert [it_a.eval([None, f])[0] for f in small] == [0, 0, 0, 1, 1, 1]
+    # no progress, but the last iterate is worse than the one before the window: go on
+    it_up = idf._Iteration("stall_up", 2, lambda k, f: None, stall=(3, 1e-4, 0.0))
+    assert [it_up.eval([None, f])[0] for f in (1.0, 1.0, 1.0, 1.5, 1.0)] == [0, 0, 0, 0, 1]
     # without the test, a flat cost never stops
     it2 = idf._Iteration("stall_off", 2, lambda k, f: None, stall=None)
     assert all(it2.eval([None, 1.0])[0] == 0 for _ in range(10))
