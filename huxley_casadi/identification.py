@@ -398,7 +398,7 @@ class Evaluator:
             if memo is not None and np.array_equal(z, memo.z):
                 return memo
         t0 = time.perf_counter()
-        ev = self._evaluate(z) if jacobian else self._evaluate_value(z)
+        ev = self._evaluate(z, jacobian)
         self.stats["n_eval" if jacobian else "n_value"] += 1
         self.stats["n_failed"] += not ev.ok
         self.stats["eval_time"] += time.perf_counter() - t0
@@ -408,17 +408,32 @@ class Evaluator:
             self._value = ev
         return ev
 
-    def _evaluate_value(self, z) -> Evaluation:
+    def _evaluate(self, z, jacobian: bool = True) -> Evaluation:
+        """Residual of every trial at ``z`` and, with ``jacobian``, its Jacobian in z
+        (sensitivities; forward differences for a trial whose sensitivities fail, when the
+        problem allows it)."""
         pb = self.problem
         try:
             P = pb.params(z)
         except ValueError as e:
             return Evaluation(z=z.copy(), ok=False, message=str(e))
-        rs, Fs = [], []
+        Tz = self._T * pb.space.dtheta_dz(z)[None, :] if jacobian else None
+        rs, Js, Fs, fd = [], [], [], []
         for i, sim in enumerate(self.sims):
             ts = time.perf_counter()
             try:
-                F = sim.run(P).force
+                if not jacobian:
+                    F = sim.run(P).force
+                else:
+                    try:
+                        F, dF = sim.sensitivities(P, pb.sens_names)
+                        dFz = dF @ Tz
+                    except SimulationError:
+                        if not pb.fd_fallback:
+                            raise
+                        F, dFz = self._fd_jacobian(sim, z)
+                        fd.append(sim.trial.name)
+                    Js.append(pb.residual.trial_jacobian(i, dFz))
             except SimulationError as e:
                 return Evaluation(z=z.copy(), ok=False, message=str(e))
             finally:
@@ -426,37 +441,10 @@ class Evaluator:
             rs.append(pb.residual.trial_residual(i, F))
             Fs.append(F)
         r = np.concatenate(rs)
-        if not np.all(np.isfinite(r)):
-            return Evaluation(z=z.copy(), ok=False, message="non-finite residual")
-        return Evaluation(z=z.copy(), ok=True, r=r, forces=Fs)
-
-    def _evaluate(self, z) -> Evaluation:
-        pb = self.problem
-        try:
-            P = pb.params(z)
-        except ValueError as e:
-            return Evaluation(z=z.copy(), ok=False, message=str(e))
-        Tz = self._T * pb.space.dtheta_dz(z)[None, :]
-        rs, Js, Fs, fd = [], [], [], []
-        for i, sim in enumerate(self.sims):
-            ts = time.perf_counter()
-            try:
-                try:
-                    F, dF = sim.sensitivities(P, pb.sens_names)
-                    dFz = dF @ Tz
-                except SimulationError:
-                    if not pb.fd_fallback:
-                        raise
-                    F, dFz = self._fd_jacobian(sim, z)
-                    fd.append(sim.trial.name)
-            except SimulationError as e:
-                self.stats["sim_time"] += time.perf_counter() - ts
-                return Evaluation(z=z.copy(), ok=False, message=str(e))
-            self.stats["sim_time"] += time.perf_counter() - ts
-            rs.append(pb.residual.trial_residual(i, F))
-            Js.append(pb.residual.trial_jacobian(i, dFz))
-            Fs.append(F)
-        r = np.concatenate(rs)
+        if not jacobian:
+            if not np.all(np.isfinite(r)):
+                return Evaluation(z=z.copy(), ok=False, message="non-finite residual")
+            return Evaluation(z=z.copy(), ok=True, r=r, forces=Fs)
         J = np.vstack(Js)
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
             return Evaluation(z=z.copy(), ok=False, message="non-finite residual or Jacobian")
