@@ -10,12 +10,25 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
 
 1. stage 1 (:mod:`problems.static`) with the dynamic parameters at a literature prior
    (:data:`PRIOR`, the geometric mean of the article's Table 3);
-2. stage 2 from ``n_starts`` starts with those static values;
+2. stage 2 from ``n_starts`` starts with those static values — in this first round with
+   ``F_max`` free as well (``free_F_max``, when more than one round is allowed), see below;
 3. stage 1 again, with the dynamic estimate (the force–length plateau depends on τ_act,
    τ_deact and κ: a 100-Hz tetanus of 4-ms pulses reaches q ≈ 0.9, not 1), warm-started;
-   when no static parameter moved by more than ``static_rtol`` the procedure stops,
-   otherwise stage 2 is re-solved from the previous optimum (one start) and 3 repeats,
-   at most ``max_rounds`` times.
+   when no static parameter differs by more than ``static_rtol`` from the values the last
+   stage 2 assumed, the procedure stops, otherwise stage 2 is re-solved (F_max fixed at
+   the static estimate) from the previous optimum (one start) and 3 repeats, at most
+   ``max_rounds`` times.
+
+Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
+and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off
+by the prior's error in q (virtual animal 1: +8.3 %). A stage 2 held at that F_max makes
+up for it with the activation parameters (κ +54 %, τ_act −25 %, RMSE_rel 1.10 % against a
+noise floor of 0.30 %; 2026-12-16), and the alternation that must then undo it is a
+coordinate descent along the F_max–κ valley: slow, one expensive round after another.
+Fitting F_max with the dynamic parameters once (its sensitivity is one more column of the
+same forward sweep) lets the force–frequency trials, whose plateaus at several
+frequencies trace q(γ), set the scale; later rounds hold F_max at the static estimate, so
+the reported parameters are one consistent set.
 
 Every stage's starts go through one :class:`~huxley_casadi.identification.Checkpoint`,
 so a rerun of the same call resumes where it stopped.
@@ -44,6 +57,10 @@ from . import static as static_problem
 KINDS = ("force_frequency", "sinusoid")
 #: the sensitivities of the dynamic fit (one fixed tuple: compiled once)
 SENS_NAMES = DYNAMIC
+#: ... and of the first round's fit, where F_max is free too
+SENS_NAMES_F_MAX = DYNAMIC + ("F_max",)
+#: bounds of a free F_max in stage 2, relative to the static estimate
+F_MAX_RANGE = (0.5, 2.0)
 #: literature prior for the dynamic parameters: geometric mean of Table 3 over the animals
 PRIOR = {n: float(np.exp(np.mean([np.log(row[j]) for row in lemaire2025.TABLE3.values()])))
          for j, n in enumerate(DYNAMIC)}
@@ -60,24 +77,37 @@ def dynamic_trials(trials: Sequence[Trial], where: str = "") -> list[Trial]:
 
 
 def prepare(trials: Sequence[Trial], base: Parameters, *, animal="?", round_: int = 1,
-            bounds: dict | None = None, ipopt: dict | None = None) -> LeastSquaresProblem:
+            bounds: dict | None = None, ipopt: dict | None = None,
+            free_F_max: bool = False) -> LeastSquaresProblem:
     """The dynamic problem of one animal: Eqn 14 over its sinusoid and force–frequency
-    trials, normalised by ``base.F_max`` (the static estimate)."""
+    trials, normalised by ``base.F_max`` (the static estimate; a fixed weight, also when
+    ``free_F_max`` lets F_max vary within :data:`F_MAX_RANGE` × it)."""
     dyn = dynamic_trials(trials, f"animal {animal}")
     residual = Eqn14Residual([tr.t for tr in dyn], [tr.force for tr in dyn], base.F_max)
-    space = ParameterSpace.from_bounds(bounds or DYNAMIC_BOUNDS)
-    return LeastSquaresProblem(label=f"animal {animal} dynamic, round {round_}", trials=dyn,
-                               residual=residual, base=base, space=space,
-                               sens_names=SENS_NAMES, ipopt=dict(ipopt or {}))
+    b = dict(bounds or DYNAMIC_BOUNDS)
+    if free_F_max:
+        b["F_max"] = (F_MAX_RANGE[0] * base.F_max, F_MAX_RANGE[1] * base.F_max)
+    space = ParameterSpace.from_bounds(b)
+    label = f"animal {animal} dynamic{' + F_max' if free_F_max else ''}, round {round_}"
+    return LeastSquaresProblem(label=label, trials=dyn, residual=residual, base=base,
+                               space=space,
+                               sens_names=SENS_NAMES_F_MAX if free_F_max else SENS_NAMES,
+                               ipopt=dict(ipopt or {}))
 
 
 def starts(problem: LeastSquaresProblem, n: int, seed: int, previous: dict | None = None,
            box: dict | None = None) -> np.ndarray:
-    """``previous`` alone (a warm start), or ``n`` seeded Sobol points in the start box."""
+    """``previous`` alone (a warm start), or ``n`` seeded Sobol points in the start box;
+    a free F_max starts at the static estimate (``problem.base.F_max``)."""
     sp = problem.space
     if previous is not None:
-        return sp.to_z(sp.clip(previous))[None, :]
-    return sample_starts(sp, n, seed, box=box or DYNAMIC_START_BOX)
+        return sp.to_z(sp.clip({**{n: getattr(problem.base, n) for n in sp.names}, **previous}))[None, :]
+    box = dict(box or DYNAMIC_START_BOX)
+    for name in sp.names:
+        if name not in box:
+            v = getattr(problem.base, name)
+            box[name] = (v, v)
+    return sample_starts(sp, n, seed, box=box)
 
 
 # ---------------------------------------------------------------------------------------
@@ -134,7 +164,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                     seed: int = 0, workers: int = 1, scheduler: str | None = None,
                     checkpoint: Checkpoint | None = None, max_rounds: int = 4,
                     static_rtol: float = 1e-3, prior: dict | None = None,
-                    ipopt: dict | None = None, progress: bool = False, stream=None) -> AnimalFit:
+                    free_F_max: bool = True, ipopt: dict | None = None, progress: bool = False,
+                    stream=None) -> AnimalFit:
     """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
 
     Parameters
@@ -150,15 +181,20 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     checkpoint : finished starts are read from and written to it.
     max_rounds, static_rtol : the stage 1 / stage 2 alternation.
     prior : the dynamic values stage 1 first assumes (default :data:`PRIOR`).
+    free_F_max : fit F_max with the dynamic parameters in the first stage 2 (only when
+        ``max_rounds`` > 1: a later stage 1 and stage 2 must bring the set back to the
+        static F_max).
     """
     t0 = time.perf_counter()
     base = base or Parameters()
     dyn = dict(prior or PRIOR)
     ckpt = checkpoint or Checkpoint(None)
+    free_F_max = bool(free_F_max and max_rounds > 1)
     opts = dict(n_starts=n_starts, n_static_starts=n_static_starts, seed=seed,
-                max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn, ipopt=ipopt or {})
+                max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn,
+                free_F_max=free_F_max, ipopt=ipopt or {})
     rounds: list[dict] = []
-    static_vals = None
+    static_vals = None      # the static values the last stage 2 assumed
     sfit = dfit = None
     multistart = None
     fits: list[FitResult] = []
@@ -175,22 +211,23 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         fits.append(sfit)
         new_static = {n: sfit.values[n] for n in STATIC}
         change = math.inf if static_vals is None else _max_rel_change(new_static, static_vals)
-        static_vals = new_static
         rounds.append(dict(round=k, stage="static", values=new_static, rmse=sfit.rmse,
                            max_rel_change=change, wall_time=sfit.wall_time))
         if dfit is not None and change <= static_rtol:
             break
-        # stage 2 with those static values
+        # stage 2 with those static values (F_max free in the first round, see above)
+        free = free_F_max and dfit is None
         db = sfit.params
-        dp = prepare(trials, db, animal=animal, round_=k, ipopt=ipopt)
+        dp = prepare(trials, db, animal=animal, round_=k, ipopt=ipopt, free_F_max=free)
         z_d = starts(dp, n_starts, seed + 1, previous=None if dfit is None else dfit.values)
         dfit = fit(dp, z_d, **kw)
         fits.append(dfit)
         if multistart is None:
             multistart = dfit.starts
         dyn = {n: dfit.values[n] for n in DYNAMIC}
-        rounds.append(dict(round=k, stage="dynamic", values=dyn, rmse_rel=dfit.rmse,
-                           wall_time=dfit.wall_time))
+        static_vals = {**new_static, "F_max": dfit.params.F_max}
+        rounds.append(dict(round=k, stage="dynamic", values=dyn, F_max=dfit.params.F_max,
+                           F_max_free=free, rmse_rel=dfit.rmse, wall_time=dfit.wall_time))
     # the last static round moved by at most static_rtol: its values stand, with the
     # dynamic values fitted under the previous (practically equal) ones
     params = sfit.params.replace(**dyn)

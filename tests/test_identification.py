@@ -168,6 +168,107 @@ def test_static_fit_with_full_model_recovers_f_max_despite_unfused_plateau(truth
     assert res.max_residual <= 1e-8 * P.F_max
 
 
+def test_dynamic_fit_with_free_f_max_recovers_it_from_a_biased_static_estimate(truth, dyn_trials):
+    """The first stage 2 of an animal fits F_max too (problems.dynamic, round 1): from a
+    static estimate 8 % high (what the prior dynamics gave for animal 1) it returns the
+    truth, F_max included, on noise-free data."""
+    base = truth.replace(F_max=1.08 * truth.F_max)
+    pb = dynamic_problem.prepare(dyn_trials, base, animal="test", free_F_max=True)
+    assert pb.space.names == hc.DYNAMIC + ("F_max",)
+    assert pb.space.lower[-1] == pytest.approx(0.5 * base.F_max)
+    assert "+ F_max" in pb.label
+    z0 = pb.space.to_z({**{n: getattr(truth, n) for n in hc.DYNAMIC}, "F_max": base.F_max})
+    z0[:6] += np.log([1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
+    res = idf.fit(pb, z0[None, :])
+    assert res.starts[0].accepted
+    assert res.rmse < 1e-4
+    for n in hc.DYNAMIC + ("F_max",):
+        assert res.values[n] == pytest.approx(getattr(truth, n), rel=1e-3), n
+    # Sobol starts: the free F_max starts at the static estimate, the others vary
+    z = dynamic_problem.starts(pb, 4, seed=1)
+    assert np.allclose(z[:, -1], np.log(base.F_max)) and np.ptp(z[:, 0]) > 0.1
+    # a warm start from a fit without F_max takes it from the base
+    zw = dynamic_problem.starts(pb, 4, seed=1, previous={n: getattr(truth, n) for n in hc.DYNAMIC})
+    assert zw.shape == (1, 7) and zw[0, -1] == pytest.approx(np.log(base.F_max))
+
+
+class _FakeFit:
+    """Stands in for identification.fit in the round logic of identify_animal: records
+    each problem and returns prescribed values."""
+
+    def __init__(self, truth, static_answers, dynamic_answers):
+        self.truth, self.static, self.dynamic, self.calls = truth, list(static_answers), list(dynamic_answers), []
+
+    def __call__(self, problem, z, **kw):
+        names = problem.space.names
+        self.calls.append((problem.label, names, problem.space.from_z(z[0])))
+        vals = dict((self.static if "static" in problem.label else self.dynamic).pop(0))
+        vals = {n: vals.get(n, getattr(problem.base, n)) for n in names}
+        params = problem.base.replace(**vals)
+        if "l_ce_opt" in vals:
+            params = params.replace(l_pee_slack=params.l_ce_opt)
+        st = idf.StartResult(index=0, start={}, values=vals, cost=0.0, rmse=0.1,
+                             status="Solve_Succeeded", success=True, accepted=True,
+                             flagged=False, iterations=1, n_eval=1, n_failed_eval=0, n_fd=0,
+                             wall_time=0.0, eval_time=0.0, sim_time=0.0)
+        return idf.FitResult(label=problem.label, names=list(names), values=vals, params=params,
+                             rmse=0.1, best_index=0, starts=[st], identifiability=None,
+                             per_trial_rmse={}, max_residual=0.0, at_bound=[], wall_time=0.0)
+
+
+def _fl_stub(P):
+    """Force–length trials with a made-up force (the round logic never simulates them)."""
+    out = []
+    for d in (0.0, 0.5):
+        tr = isometric_trial(P, offset=d * 1e-3, rate=100.0, train=0.2, rest=0.05, after=0.02)
+        out.append(hc.Trial(t=tr.t, l_mtc=tr.l_mtc, pulse_times=tr.pulse_times,
+                            force=np.full(tr.t.size, 0.5 * P.F_max), kind="force_length",
+                            name=tr.name, meta={"offset": d * 1e-3}))
+    return out
+
+
+def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch, truth, dyn_trials):
+    T = truth
+    geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
+    dyn_true = {n: getattr(T, n) for n in hc.DYNAMIC}
+    fake = _FakeFit(T, static_answers=[{**geo, "F_max": 1.08 * T.F_max},    # prior dynamics
+                                       {**geo, "F_max": T.F_max}],          # agrees: stop
+                    dynamic_answers=[{**dyn_true, "F_max": T.F_max}])
+    monkeypatch.setattr(dynamic_problem, "fit", fake)
+    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                                        max_rounds=4)
+    labels = [c[0] for c in fake.calls]
+    assert labels == ["animal t static, round 1", "animal t dynamic + F_max, round 1",
+                      "animal t static, round 2"]
+    assert fake.calls[1][1] == hc.DYNAMIC + ("F_max",)
+    # round 2's static fit starts from the F_max of the dynamic fit
+    assert fake.calls[2][2]["F_max"] == pytest.approx(T.F_max)
+    assert r.rounds[-1]["max_rel_change"] == pytest.approx(0.0, abs=1e-12)
+    assert r.rounds[1]["F_max_free"] and r.rounds[1]["F_max"] == pytest.approx(T.F_max)
+    assert r.params.F_max == pytest.approx(T.F_max) and r.options["free_F_max"]
+
+    # the static fit disagrees with the dynamic F_max: another stage 2, F_max held
+    fake = _FakeFit(T, static_answers=[{**geo, "F_max": 1.08 * T.F_max},
+                                       {**geo, "F_max": 1.01 * T.F_max},
+                                       {**geo, "F_max": 1.01 * T.F_max}],
+                    dynamic_answers=[{**dyn_true, "F_max": T.F_max}, dyn_true])
+    monkeypatch.setattr(dynamic_problem, "fit", fake)
+    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                                        max_rounds=4)
+    assert [c[1] for c in fake.calls if "dynamic" in c[0]] == [hc.DYNAMIC + ("F_max",), hc.DYNAMIC]
+    assert r.rounds[2]["max_rel_change"] == pytest.approx(0.01)
+    assert len(fake.calls) == 5 and r.params.F_max == pytest.approx(1.01 * T.F_max)
+
+    # one round only (the quick study), or switched off: F_max is never free
+    for kw in (dict(max_rounds=1), dict(max_rounds=2, free_F_max=False)):
+        fake = _FakeFit(T, static_answers=[{**geo, "F_max": T.F_max}] * 2,
+                        dynamic_answers=[dyn_true] * 2)
+        monkeypatch.setattr(dynamic_problem, "fit", fake)
+        r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t", **kw)
+        assert all(c[1] == hc.DYNAMIC for c in fake.calls if "dynamic" in c[0]), kw
+        assert not r.options["free_F_max"]
+
+
 # -- failures, checkpoints, processes -----------------------------------------------------------
 def _failing_above(monkeypatch, f1_max):
     """Simulations fail whenever f1 > f1_max (a stand-in for an integrator failure)."""
