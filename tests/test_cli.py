@@ -363,3 +363,34 @@ def test_study_bad_input_exits_1(work, capsys):
     rc, _, err = run(["study", "--data", work["data"], "--out", work["dir"] / "s",
                       "--workers", "0"], capsys)
     assert rc == 1 and "--workers" in one_line(err)
+
+
+def test_acceptance_report_only_judges_finished_results(work, identified, tmp_path, capsys):
+    """scripts/acceptance_identification.py --report-only: the truth written as results
+    passes every criterion; the rounds (with the free F_max of the first stage 2) are in
+    the report; an animal without a result is a one-line error (exit 1)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "acceptance_identification", ROOT / "scripts" / "acceptance_identification.py")
+    acc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(acc)
+    out = tmp_path / "ident"
+    out.mkdir()
+    for k, d in identified["d"].items():
+        d = dict(d, rounds=[
+            dict(round=1, stage="static", values=d["static"], rmse=0.01, max_rel_change=None,
+                 wall_time=60.0),
+            dict(round=1, stage="dynamic", values=d["dynamic"], F_max=d["static"]["F_max"],
+                 F_max_free=True, rmse_rel=d["rmse_rel"], wall_time=120.0)])
+        (out / f"animal_{k}.json").write_text(json.dumps(d))
+    doc = tmp_path / "acc.md"
+    argv = ["--data", str(work["data"]), "--animals", "1,2", "--out", str(out), "--doc",
+            str(doc), "--report-only", "--quiet"]
+    assert acc.main(argv) == 0
+    md = doc.read_text()
+    assert md.count("**pass**") == 2 and "FAIL" not in md
+    assert "| 1 | 1 | dynamic |" in md and "(F_max free)" in md
+    capsys.readouterr()
+    assert acc.main([*argv[:2], "--animals", "1,3", *argv[4:]]) == 1
+    assert "animal_3.json" in one_line(capsys.readouterr().err)
