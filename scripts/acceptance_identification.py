@@ -90,6 +90,18 @@ def _used(results: dict, option: str) -> str:
     return "/".join(vals)
 
 
+def _start_minutes(out, k) -> str:
+    """The summed wall time of every start of animal k's fits [min], from its starts table
+    (the compute time, also when the last run resumed finished starts from a checkpoint)."""
+    import csv
+
+    path = Path(out, f"animal_{k}_starts.csv")
+    if not path.exists():
+        return "–"
+    with path.open() as fh:
+        return f"{sum(float(r['wall_time [s]']) for r in csv.DictReader(fh)) / 60:.1f}"
+
+
 def report(results: dict, judged: dict, timing: dict, args) -> str:
     import huxley_casadi as hc
 
@@ -103,8 +115,8 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
          "the deviation within 3 standard errors (log scale) of the fit with the parameter "
          "part of a poorly determined eigen-direction (s.e. > 10 %).", ""]
     L += ["## Summary", "",
-          "| animal | RMSE_rel fit (%) | RMSE_rel truth (%) | Δ (pp) | static ≤ 2 % | dynamic ≤ 10 % or explained | rounds | failed starts | wall (min) | pass |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          "| animal | RMSE_rel fit (%) | RMSE_rel truth (%) | Δ (pp) | static ≤ 2 % | dynamic ≤ 10 % or explained | rounds | failed starts | wall of the last run (min) | all starts (min) | pass |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, j in judged.items():
         d = results[k]
         nf = sum(s["failed"] for s in d["starts"])
@@ -112,7 +124,7 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
         L.append(f"| {k} | {d['rmse_rel']:.3f} | {j['floor']:.3f} | {d['rmse_rel'] - j['floor']:+.3f} "
                  f"| {'yes' if j['static_ok'] else 'no'} | {'yes' if j['dynamic_ok'] else 'no'} "
                  f"| {nr} | {nf} of {len(d['starts'])} | {timing[k] / 60:.1f} | "
-                 f"{'**pass**' if j['ok'] else '**FAIL**'} |")
+                 f"{_start_minutes(args.out, k)} | {'**pass**' if j['ok'] else '**FAIL**'} |")
     L.append("")
     L += ["## Static parameters (recovered / truth − 1)", "",
           "| animal | " + " | ".join(hc.STATIC) + " | static RMSE (% F_max) |",
@@ -140,7 +152,7 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
         L.append(f"- animal {k}: {txt}")
     L.append("")
     L += ["## Rounds (stage 1 / stage 2 alternation)", "",
-          "| animal | round | stage | F_max (mN) | RMSE | max change of the static values | wall (min) |",
+          "| animal | round | stage | F_max (mN) | RMSE | max change of the static values | wall of the last run (min) |",
           "|---|---|---|---|---|---|---|"]
     for k, d in results.items():
         for r in d["rounds"]:

@@ -384,6 +384,7 @@ def test_acceptance_report_only_judges_finished_results(work, identified, tmp_pa
             dict(round=1, stage="dynamic", values=d["dynamic"], F_max=d["static"]["F_max"],
                  F_max_free=True, rmse_rel=d["rmse_rel"], wall_time=120.0)])
         (out / f"animal_{k}.json").write_text(json.dumps(d))
+    (out / "animal_1_starts.csv").write_text("fit,start,wall_time [s]\na,1,60\nb,1,120\n")
     doc = tmp_path / "acc.md"
     argv = ["--data", str(work["data"]), "--animals", "1,2", "--out", str(out), "--doc",
             str(doc), "--report-only", "--quiet"]
@@ -391,6 +392,8 @@ def test_acceptance_report_only_judges_finished_results(work, identified, tmp_pa
     md = doc.read_text()
     assert md.count("**pass**") == 2 and "FAIL" not in md
     assert "| 1 | 1 | dynamic |" in md and "(F_max free)" in md
+    row1 = next(ln for ln in md.splitlines() if ln.startswith("| 1 | 0."))
+    assert "| 3.0 |" in row1                       # 60 s + 120 s of starts, from the CSV
     capsys.readouterr()
     assert acc.main([*argv[:2], "--animals", "1,3", *argv[4:]]) == 1
     assert "animal_3.json" in one_line(capsys.readouterr().err)
