@@ -114,6 +114,9 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
          "on the same data; static parameters within 2 %; dynamic parameters within 10 %, or "
          "the deviation within 3 standard errors (log scale) of the fit with the parameter "
          "part of a poorly determined eigen-direction (s.e. > 10 %).", ""]
+    n_file = getattr(args, "n_file_animals", None)
+    L += [f"Animals judged: {', '.join(results)}" + (f" of the {n_file} in the file" if n_file else "")
+          + ".", ""]
     L += ["## Summary", "",
           "| animal | RMSE_rel fit (%) | RMSE_rel truth (%) | Δ (pp) | static ≤ 2 % | dynamic ≤ 10 % or explained | rounds | failed starts | wall of the last run (min) | all starts (min) | pass |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -208,6 +211,7 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 1
     animals = io.load_animals(args.data)
+    args.n_file_animals = len(animals)
     results, judged, timing = {}, {}, {}
     for k in args.animals:
         t0 = time.perf_counter()
