@@ -38,8 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-rounds", type=int, default=4,
                    help="largest number of static/dynamic rounds (default: %(default)s)")
     p.add_argument("--static-rtol", type=float, default=1e-3,
-                   help="stop the rounds when no static parameter moved by more than this "
-                        "relative amount [-] (default: %(default)s)")
+                   help="stop the rounds when no static parameter differs by more than "
+                        "this relative amount [-] from the values the last dynamic fit "
+                        "assumed (default: %(default)s)")
     p.add_argument("--fixed-fmax", action="store_true",
                    help="hold F_max at the static estimate in every dynamic fit (the "
                         "article's procedure); by default the first dynamic fit also fits "
