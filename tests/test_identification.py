@@ -196,8 +196,8 @@ class _FakeFit:
     """Stands in for identification.fit in the round logic of identify_animal: records
     each problem and returns prescribed values."""
 
-    def __init__(self, truth, static_answers, dynamic_answers):
-        self.truth, self.static, self.dynamic, self.calls = truth, list(static_answers), list(dynamic_answers), []
+    def __init__(self, static_answers, dynamic_answers):
+        self.static, self.dynamic, self.calls = list(static_answers), list(dynamic_answers), []
 
     def __call__(self, problem, z, **kw):
         names = problem.space.names
@@ -231,7 +231,7 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
     T = truth
     geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
     dyn_true = {n: getattr(T, n) for n in hc.DYNAMIC}
-    fake = _FakeFit(T, static_answers=[{**geo, "F_max": 1.08 * T.F_max},    # prior dynamics
+    fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max},    # prior dynamics
                                        {**geo, "F_max": T.F_max}],          # agrees: stop
                     dynamic_answers=[{**dyn_true, "F_max": T.F_max}])
     monkeypatch.setattr(dynamic_problem, "fit", fake)
@@ -248,7 +248,7 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
     assert r.params.F_max == pytest.approx(T.F_max) and r.options["free_F_max"]
 
     # the static fit disagrees with the dynamic F_max: another stage 2, F_max held
-    fake = _FakeFit(T, static_answers=[{**geo, "F_max": 1.08 * T.F_max},
+    fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max},
                                        {**geo, "F_max": 1.01 * T.F_max},
                                        {**geo, "F_max": 1.01 * T.F_max}],
                     dynamic_answers=[{**dyn_true, "F_max": T.F_max}, dyn_true])
@@ -261,7 +261,7 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
 
     # one round only (the quick study), or switched off: F_max is never free
     for kw in (dict(max_rounds=1), dict(max_rounds=2, free_F_max=False)):
-        fake = _FakeFit(T, static_answers=[{**geo, "F_max": T.F_max}] * 2,
+        fake = _FakeFit(static_answers=[{**geo, "F_max": T.F_max}] * 2,
                         dynamic_answers=[dyn_true] * 2)
         monkeypatch.setattr(dynamic_problem, "fit", fake)
         r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t", **kw)
