@@ -217,3 +217,84 @@ class WindowResidual:
             h.update(A.tobytes())
             h.update(y.tobytes())
         return h.hexdigest()
+
+
+class JointResidual:
+    """The dynamic trials' Eqn 14 and the static window means as one residual vector (the
+    joint fit of every parameter, :mod:`problems.joint`).
+
+    The dynamic rows are :class:`Eqn14Residual`'s unchanged. Each static row is scaled so
+    that its noise equals that of an average dynamic row: with iid sample noise of SD σ, a
+    dynamic row has noise ``σ · s_k`` and a window-mean row ``σ · s_j`` (``row_scale``), so
+    the window row is multiplied by ``α_j = s̄ / s_j`` with ``s̄ = sqrt(mean s_k²)``. A window
+    of n samples then weighs as its n samples would in Eqn 14 (its mean's variance is σ²/n),
+    which is the least-squares weighting that uses each datum by its precision.
+
+    Trials are ordered dynamic first, then static. ``‖r‖`` is close to RMSE_rel (the static
+    rows are a few dozen against tens of thousands); :meth:`part_rmse` gives the two parts
+    in their own units.
+
+    Parameters
+    ----------
+    dynamic : Eqn14Residual of the sinusoid and force–frequency trials.
+    static : WindowResidual of the force–length trials.
+    """
+
+    def __init__(self, dynamic: Eqn14Residual, static: WindowResidual):
+        self.dynamic, self.static = dynamic, static
+        self.n_dyn = dynamic.n_trials
+        self.n_trials = dynamic.n_trials + static.n_trials
+        s_dyn = dynamic.row_scale()
+        self.s_bar = float(np.sqrt(np.mean(s_dyn * s_dyn)))
+        s_stat = static.row_scale()
+        alpha = self.s_bar / s_stat
+        self.alpha = []                     # per static trial, its rows' factors
+        k = 0
+        for n in static.sizes:
+            self.alpha.append(alpha[k:k + n])
+            k += n
+        self.sizes = list(dynamic.sizes) + list(static.sizes)
+
+    @property
+    def size(self) -> int:
+        return int(sum(self.sizes))
+
+    def trial_residual(self, i: int, model) -> np.ndarray:
+        if i < self.n_dyn:
+            return self.dynamic.trial_residual(i, model)
+        j = i - self.n_dyn
+        return self.alpha[j] * self.static.trial_residual(j, model)
+
+    def trial_jacobian(self, i: int, dforce) -> np.ndarray:
+        if i < self.n_dyn:
+            return self.dynamic.trial_jacobian(i, dforce)
+        j = i - self.n_dyn
+        return self.alpha[j][:, None] * self.static.trial_jacobian(j, dforce)
+
+    def residual(self, models: Sequence) -> np.ndarray:
+        return np.concatenate([self.trial_residual(i, m) for i, m in enumerate(models)])
+
+    def jacobian(self, dforces: Sequence) -> np.ndarray:
+        return np.vstack([self.trial_jacobian(i, d) for i, d in enumerate(dforces)])
+
+    def rmse(self, models: Sequence) -> float:
+        """``‖residual(models)‖`` (≈ RMSE_rel in % of the dynamic normalising force)."""
+        r = self.residual(models)
+        return float(np.sqrt(r @ r))
+
+    def part_rmse(self, models: Sequence) -> dict:
+        """``dynamic``: RMSE_rel [% of dynamic.F_max] (Eqn 14); ``static``: RMS window-mean
+        difference [% of static.F_ref]."""
+        return dict(dynamic=self.dynamic.rmse(models[:self.n_dyn]),
+                    static=self.static.rmse(models[self.n_dyn:]))
+
+    def row_scale(self) -> np.ndarray:
+        """Per row the noise factor (σ · row_scale): the dynamic rows' own, and s̄ for every
+        static row (that is what α makes of them)."""
+        return np.concatenate([self.dynamic.row_scale(), np.full(self.static.size, self.s_bar)])
+
+    def digest(self) -> str:
+        h = hashlib.sha1(b"joint")
+        h.update(self.dynamic.digest().encode())
+        h.update(self.static.digest().encode())
+        return h.hexdigest()

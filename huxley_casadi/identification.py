@@ -255,6 +255,11 @@ class LeastSquaresProblem:
         of the residual's normalising force).
     fd_fallback : when a trial's sensitivities fail, compute its Jacobian by forward
         differences of the (robust) simulation instead of failing the evaluation.
+    sens_groups : ``sens_names`` split into tuples that are each computed by one
+        sensitivity pass (default: one pass over ``sens_names``). A problem whose names are
+        the union of other problems' (the joint fit) re-uses their compiled steps this way
+        instead of compiling a wider one (minutes per tuple); each pass costs about one
+        plain simulation more than a single wide pass would.
     """
 
     label: str
@@ -267,8 +272,12 @@ class LeastSquaresProblem:
     ipopt: dict[str, Any] = field(default_factory=dict)
     method: str = "collocation"
     fd_fallback: bool = True
+    sens_groups: tuple[tuple[str, ...], ...] = ()
 
     def __post_init__(self):
+        if self.sens_groups and tuple(n for g in self.sens_groups for n in g) != tuple(self.sens_names):
+            raise ValueError(f"{self.label}: sens_groups {self.sens_groups} do not make up "
+                             f"sens_names {self.sens_names}")
         if len(self.trials) != self.residual.n_trials:
             raise ValueError(f"{self.label}: {len(self.trials)} trials but the residual has "
                              f"{self.residual.n_trials}")
@@ -306,7 +315,24 @@ class LeastSquaresProblem:
                              self.method, type(self.residual).__name__,
                              [STALL_WINDOW, STALL_RTOL, STALL_ATOL, "last <= before + tol"]]).encode())
         h.update(self.residual.digest().encode())
+        if self.sens_groups:        # (only when set: the keys of older checkpoints stay valid)
+            h.update(json.dumps(self.sens_groups).encode())
         return h.hexdigest()[:20]
+
+    @property
+    def sens_passes(self) -> tuple[tuple[str, ...], ...]:
+        """The tuples of names computed by one sensitivity pass each."""
+        return tuple(self.sens_groups) or (tuple(self.sens_names),)
+
+
+def sensitivities(sim: Simulator, params: Parameters, passes) -> tuple[np.ndarray, np.ndarray]:
+    """Force and ``∂F/∂θ`` for the names of every pass, side by side (one
+    :meth:`Simulator.sensitivities` call per pass)."""
+    F, cols = None, []
+    for names in passes:
+        F, dF = sim.sensitivities(params, names)
+        cols.append(dF)
+    return F, (cols[0] if len(cols) == 1 else np.hstack(cols))
 
 
 #: simulators of this process, keyed by trial digest (they do not depend on parameters)
@@ -426,7 +452,7 @@ class Evaluator:
                     F = sim.run(P).force
                 else:
                     try:
-                        F, dF = sim.sensitivities(P, pb.sens_names)
+                        F, dF = sensitivities(sim, P, pb.sens_passes)
                         dFz = dF @ Tz
                     except SimulationError:
                         if not pb.fd_fallback:
@@ -827,7 +853,7 @@ def warm_up(problem: LeastSquaresProblem) -> float:
         {n: getattr(problem.base, n) for n in problem.space.names}),
         problem.space.z_lower, problem.space.z_upper))
     with contextlib.suppress(SimulationError):
-        sim.sensitivities(P, problem.sens_names)
+        sensitivities(sim, P, problem.sens_passes)
     return time.perf_counter() - t0
 
 
@@ -932,6 +958,7 @@ class FitResult:
     max_residual: float                 # largest force-balance residual at the optimum [N]
     at_bound: list[str]
     wall_time: float
+    part_rmse: dict = field(default_factory=dict)   # a JointResidual's parts (see there)
 
     @property
     def n_failed(self) -> int:
@@ -943,7 +970,7 @@ class FitResult:
             best_start=self.best_index, at_bound=self.at_bound, wall_time=self.wall_time,
             max_force_balance_residual=self.max_residual,
             max_force_balance_residual_rel=self.max_residual / self.params.F_max,
-            per_trial_rmse=self.per_trial_rmse,
+            per_trial_rmse=self.per_trial_rmse, part_rmse=self.part_rmse,
             starts=[r.to_dict() for r in self.starts],
             identifiability=self.identifiability.to_dict() if self.identifiability else None))
 
@@ -979,11 +1006,12 @@ def fit(problem: LeastSquaresProblem, starts, *, workers: int = 1, scheduler: st
         per_trial[tr.name] = float(math.sqrt(problem.residual.n_trials) * np.linalg.norm(ri)) \
             if isinstance(problem.residual, _Eqn14) else float(np.linalg.norm(ri))
     rmse = float(problem.residual.rmse(models))
+    parts = problem.residual.part_rmse(models) if hasattr(problem.residual, "part_rmse") else {}
     return FitResult(label=problem.label, names=list(problem.space.names), values=dict(best.values),
                      params=P, rmse=rmse, best_index=best.index, starts=results,
                      identifiability=ident, per_trial_rmse=per_trial, max_residual=max_res,
                      at_bound=problem.space.at_bound(best.values),
-                     wall_time=time.perf_counter() - t0)
+                     wall_time=time.perf_counter() - t0, part_rmse=parts)
 
 
 # ---------------------------------------------------------------------------------------

@@ -17,7 +17,14 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    when no static parameter differs by more than ``static_rtol`` from the values the last
    stage 2 assumed, the procedure stops, otherwise stage 2 is re-solved (F_max fixed at
    the static estimate) from the previous optimum (one start) and 3 repeats, at most
-   ``max_rounds`` times.
+   ``max_rounds`` times;
+4. with ``joint`` (opt-in, experimental; when more than one round is allowed): the alternation
+   stops after round 2's stage 1, and all ten parameters are fitted together to every
+   trial from that point (:mod:`problems.joint`, one start). The alternation alone settles
+   where each stage is optimal given the other, which is not the optimum of all the data
+   (animals 1 and 2: l_SEE,0 4.6 % off, g2 +145 %; see problems/joint.py); the joint fit's
+   values are the result, and the alternation serves as its start. Not the default: on
+   noise-free test data it does not leave the alternation's biased point (problems/joint.py).
 
 Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
 and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off
@@ -123,14 +130,18 @@ class AnimalFit:
     dynamic: FitResult
     rounds: list[dict] = field(default_factory=list)
     multistart: list = field(default_factory=list)   # the first dynamic round's starts
+    joint: FitResult | None = None                   # the joint fit, when made
     fits: list = field(default_factory=list)         # every stage fit, in order
     options: dict = field(default_factory=dict)
     wall_time: float = 0.0
     static_rmse_fmax: float = math.nan     # static RMSE in % of the fitted F_max
 
+    rmse_rel_final: float = math.nan       # RMSE_rel at params, in % of params.F_max
+
     @property
     def rmse_rel(self) -> float:
-        return self.dynamic.rmse
+        """RMSE_rel (Eqn 14) of the reported parameters: the joint fit's, else stage 2's."""
+        return self.rmse_rel_final if self.joint is not None else self.dynamic.rmse
 
     def to_dict(self) -> dict:
         """The result file's content (issue 4 §3 keys; provenance added by the caller)."""
@@ -145,14 +156,19 @@ class AnimalFit:
                          failed=s.failed, iterations=s.iterations, wall_time=s.wall_time,
                          message=s.message, start=s.start, values=s.values)
                     for s in (self.multistart or self.dynamic.starts)],
-            fim=self.dynamic.identifiability.to_dict() if self.dynamic.identifiability else None,
-            static_fim=self.static.identifiability.to_dict() if self.static.identifiability else None,
+            fim=self._fim(self.joint or self.dynamic),
+            static_fim=self._fim(self.joint or self.static),
             parameters=self.params.to_dict(),
             rounds=self.rounds,
             stage1=self.static.to_dict(),
             stage2=self.dynamic.to_dict(),
+            joint=self.joint.to_dict() if self.joint is not None else None,
             wall_time=self.wall_time,
         ))
+
+    @staticmethod
+    def _fim(f: FitResult):
+        return f.identifiability.to_dict() if f.identifiability else None
 
 
 def _max_rel_change(a: dict, b: dict) -> float:
@@ -164,8 +180,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                     seed: int = 0, workers: int = 1, scheduler: str | None = None,
                     checkpoint: Checkpoint | None = None, max_rounds: int = 4,
                     static_rtol: float = 1e-3, prior: dict | None = None,
-                    free_F_max: bool = True, ipopt: dict | None = None, progress: bool = False,
-                    stream=None) -> AnimalFit:
+                    free_F_max: bool = True, joint: bool = False, ipopt: dict | None = None,
+                    progress: bool = False, stream=None) -> AnimalFit:
     """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
 
     Parameters
@@ -184,15 +200,18 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     free_F_max : fit F_max with the dynamic parameters in the first stage 2 (only when
         ``max_rounds`` > 1: a later stage 1 and stage 2 must bring the set back to the
         static F_max).
+    joint : end with the joint fit of all parameters after round 2's stage 1 (only when
+        ``max_rounds`` > 1).
     """
     t0 = time.perf_counter()
     base = base or Parameters()
     dyn = dict(prior or PRIOR)
     ckpt = checkpoint or Checkpoint(None)
     free_F_max = bool(free_F_max and max_rounds > 1)
+    joint = bool(joint and max_rounds > 1)
     opts = dict(n_starts=n_starts, n_static_starts=n_static_starts, seed=seed,
                 max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn,
-                free_F_max=free_F_max, ipopt=ipopt or {})
+                free_F_max=free_F_max, joint=joint, ipopt=ipopt or {})
     rounds: list[dict] = []
     static_vals = None      # the static values the last stage 2 assumed
     sfit = dfit = None
@@ -213,7 +232,7 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         change = math.inf if static_vals is None else _max_rel_change(new_static, static_vals)
         rounds.append(dict(round=k, stage="static", values=new_static, rmse=sfit.rmse,
                            max_rel_change=change, wall_time=sfit.wall_time))
-        if dfit is not None and change <= static_rtol:
+        if dfit is not None and (change <= static_rtol or joint):
             break
         # stage 2 with those static values (F_max free in the first round, see above)
         free = free_F_max and dfit is None
@@ -228,6 +247,25 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         static_vals = {**new_static, "F_max": dfit.params.F_max}
         rounds.append(dict(round=k, stage="dynamic", values=dyn, F_max=dfit.params.F_max,
                            F_max_free=free, rmse_rel=dfit.rmse, wall_time=dfit.wall_time))
+    if joint:
+        from . import joint as joint_problem      # (it builds on this module)
+
+        jp = joint_problem.prepare(trials, fibre_length_rest, sfit.params.replace(**dyn),
+                                   animal=animal, ipopt=ipopt)
+        jfit = fit(jp, joint_problem.starts(jp), **kw)
+        fits.append(jfit)
+        rmse_rel, static_rmse = joint_problem.split_rmse(jp, jfit)
+        rounds.append(dict(round=len(rounds) // 2 + 1, stage="joint",
+                           values={n: jfit.values[n] for n in joint_problem.NAMES},
+                           F_max=jfit.params.F_max, rmse_rel=rmse_rel, static_rmse=static_rmse,
+                           max_rel_change=_max_rel_change(
+                               {n: jfit.values[n] for n in STATIC},
+                               {n: getattr(jp.base, n) for n in STATIC}),
+                           wall_time=jfit.wall_time))
+        return AnimalFit(animal=animal, params=jfit.params, static=sfit, dynamic=dfit,
+                         rounds=rounds, multistart=multistart, fits=fits, options=opts,
+                         wall_time=time.perf_counter() - t0, static_rmse_fmax=static_rmse,
+                         joint=jfit, rmse_rel_final=rmse_rel)
     # the last static round moved by at most static_rtol: its values stand, with the
     # dynamic values fitted under the previous (practically equal) ones
     params = sfit.params.replace(**dyn)

@@ -13,10 +13,11 @@ import pytest
 
 import huxley_casadi as hc
 from huxley_casadi import identification as idf
-from huxley_casadi.cost import Eqn14Residual
+from huxley_casadi.cost import Eqn14Residual, JointResidual, WindowResidual
 from huxley_casadi.errors import SolverFailure
 from huxley_casadi.simulation import SimulationError
 from problems import dynamic as dynamic_problem
+from problems import joint as joint_problem
 from problems import static as static_problem
 
 from conftest import isometric_trial, sinusoid_trial
@@ -192,6 +193,88 @@ def test_dynamic_fit_with_free_f_max_recovers_it_from_a_biased_static_estimate(t
     assert zw.shape == (1, 7) and zw[0, -1] == pytest.approx(np.log(base.F_max))
 
 
+def test_joint_residual_weighs_each_window_by_the_precision_of_its_mean():
+    """Static rows of the joint residual carry the noise of an average dynamic row
+    (row_scale, checked by Monte Carlo): a window of n samples counts as n samples."""
+    rng = np.random.default_rng(5)
+    t_dyn = [np.arange(2001) / 2000.0, np.arange(1001) / 2000.0]
+    t_fl = [np.arange(801) / 2000.0, np.arange(601) / 2000.0]
+    win = [[(0.0, 0.09), (0.3, 0.4)], [(0.0, 0.05), (0.2, 0.3)]]
+    y_dyn = [np.zeros(t.size) for t in t_dyn]
+    y_fl = [np.zeros(t.size) for t in t_fl]
+    jr = JointResidual(Eqn14Residual(t_dyn, y_dyn, 0.1), WindowResidual(t_fl, y_fl, win, 0.1))
+    assert jr.n_trials == 4 and jr.size == 2001 + 1001 + 4
+    sigma = 1e-3
+    draws = np.array([jr.residual([rng.normal(0, sigma, t.size) for t in t_dyn + t_fl])
+                      for _ in range(3000)])
+    emp = draws.std(axis=0)
+    rs = jr.row_scale()
+    assert np.allclose(emp[-4:], sigma * rs[-4:], rtol=0.08)          # static rows
+    assert np.allclose(rs[-4:], jr.s_bar)
+    assert jr.s_bar == pytest.approx(np.sqrt(np.mean(rs[:-4] ** 2)))
+    # dynamic rows are Eqn 14's, unchanged
+    m = [rng.normal(0, 1e-3, t.size) for t in t_dyn + t_fl]
+    assert np.array_equal(jr.residual(m)[:3002], Eqn14Residual(t_dyn, y_dyn, 0.1).residual(m[:2]))
+    parts = jr.part_rmse(m)
+    assert parts["dynamic"] == pytest.approx(Eqn14Residual(t_dyn, y_dyn, 0.1).rmse(m[:2]))
+    assert parts["static"] == pytest.approx(WindowResidual(t_fl, y_fl, win, 0.1).rmse(m[2:]))
+
+
+@pytest.fixture(scope="module")
+def fl_trials(truth):
+    """Four tetani at l_MTC,opt + 0 … 0.75 mm (force–length trials, offsets in meta)."""
+    P = truth
+    trs = [isometric_trial(P, offset=d * 1e-3, rate=100.0, train=0.3, rest=0.1, after=0.02,
+                           name=f"fl_{d:+.2f}mm") for d in (0.0, 0.25, 0.5, 0.75)]
+    return _measured(P, trs, kind="force_length")
+
+
+def test_joint_gradient_matches_central_differences(truth, dyn_trials, fl_trials):
+    """The joint fit's Jᵀr (two sensitivity passes, the l_PEE,0 tie, the window weights)
+    against central differences of ½‖r‖², on noisy data away from the optimum."""
+    noisy = _measured(truth, dyn_trials + fl_trials, noise=NOISE, seed=12)
+    pb = joint_problem.prepare(noisy, 6.0e-3, truth, animal="test")
+    assert pb.space.names == joint_problem.NAMES and pb.sens_passes == joint_problem.SENS_GROUPS
+    assert [tr.kind for tr in pb.trials] == ["sinusoid"] * 2 + ["force_frequency"] + ["force_length"] * 4
+    ev = idf.Evaluator(pb)
+    z = pb.space.to_z({n: getattr(truth, n) for n in joint_problem.NAMES}) + np.log(
+        [1.1, 0.9, 1.1, 1.05, 0.95, 1.1, 1.02, 0.99, 1.03, 1.1])
+    e = ev(z)
+    assert e.ok and not e.fd_trials
+    g = e.J.T @ e.r
+    # h = 1e-6, not 1e-5: the eccentric cycle's force is strongly curved in l_CE,opt on
+    # the scale of a bond-length cell (the discretisation ripple, identification.py); its
+    # central-difference error falls as h² (0.33, 3.8e-3, 3.8e-5 of the column's largest
+    # entry at h = 1e-4, 1e-5, 1e-6; measured 2026-12-16), so 1e-5 is still truncation.
+    h = 1e-6
+    fd = np.array([(ev.cost(z + h * d) - ev.cost(z - h * d)) / (2 * h) for d in np.eye(z.size)])
+    assert np.allclose(g, fd, rtol=2e-5, atol=1e-7 * np.abs(g).max()), (g, fd)
+
+
+@pytest.mark.xfail(strict=True, reason="measured 2026-12-16: the joint fit stalls at RMSE "
+                   "0.023 % (noise-free) with g2 +191 %, l_SEE,0 +4.2 %; from 1 % off it runs to "
+                   "g2 +59 %: Gauss-Newton overshoots along the weak g2 direction into another "
+                   "basin (see docs/identification.md §5)")
+def test_joint_fit_recovers_every_parameter_from_the_alternations_bias(truth, dyn_trials, fl_trials):
+    """From the kind of point the alternation left on animals 1–2 (l_SEE,0 +4.6 %,
+    l_CE,opt −1.4 %, g2 ×2.45, F_max +1 %), the joint fit returns the truth on noise-free
+    data: all ten parameters, with both parts of the residual at zero."""
+    T = truth
+    off = {"F_max": 1.01, "l_ce_opt": 0.986, "l_see_slack": 1.046, "eps_pee": 1.08,
+           "f1": 1.014, "g2": 2.45, "g3": 1.016, "tau_act": 0.98, "tau_deact": 1.02, "kappa": 1.03}
+    base = T.replace(**{n: f * getattr(T, n) for n, f in off.items()})
+    base = base.replace(l_pee_slack=base.l_ce_opt)
+    pb = joint_problem.prepare(dyn_trials + fl_trials, 6.0e-3, base, animal="test")
+    res = idf.fit(pb, joint_problem.starts(pb))
+    assert res.starts[0].accepted, res.starts[0].status
+    for n in joint_problem.NAMES:
+        assert res.values[n] == pytest.approx(getattr(T, n), rel=2e-3), n
+    dyn_rmse, static_rmse = joint_problem.split_rmse(pb, res)
+    assert dyn_rmse < 1e-3 and static_rmse < 1e-3
+    assert res.params.l_pee_slack == pytest.approx(res.params.l_ce_opt, rel=1e-14)
+    assert res.max_residual <= 1e-8 * T.F_max
+
+
 class _FakeFit:
     """Stands in for identification.fit in the round logic of identify_animal: records
     each problem and returns prescribed values."""
@@ -211,9 +294,11 @@ class _FakeFit:
                              status="Solve_Succeeded", success=True, accepted=True,
                              flagged=False, iterations=1, n_eval=1, n_failed_eval=0, n_fd=0,
                              wall_time=0.0, eval_time=0.0, sim_time=0.0)
+        parts = dict(dynamic=0.1, static=0.01) if hasattr(problem.residual, "part_rmse") else {}
         return idf.FitResult(label=problem.label, names=list(names), values=vals, params=params,
                              rmse=0.1, best_index=0, starts=[st], identifiability=None,
-                             per_trial_rmse={}, max_residual=0.0, at_bound=[], wall_time=0.0)
+                             per_trial_rmse={}, max_residual=0.0, at_bound=[], wall_time=0.0,
+                             part_rmse=parts)
 
 
 def _fl_stub(P):
@@ -236,7 +321,7 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
                     dynamic_answers=[{**dyn_true, "F_max": T.F_max}])
     monkeypatch.setattr(dynamic_problem, "fit", fake)
     r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                        max_rounds=4)
+                                        max_rounds=4, joint=False)
     labels = [c[0] for c in fake.calls]
     assert labels == ["animal t static, round 1", "animal t dynamic + F_max, round 1",
                       "animal t static, round 2"]
@@ -254,19 +339,55 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
                     dynamic_answers=[{**dyn_true, "F_max": T.F_max}, dyn_true])
     monkeypatch.setattr(dynamic_problem, "fit", fake)
     r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                        max_rounds=4)
+                                        max_rounds=4, joint=False)
     assert [c[1] for c in fake.calls if "dynamic" in c[0]] == [hc.DYNAMIC + ("F_max",), hc.DYNAMIC]
     assert r.rounds[2]["max_rel_change"] == pytest.approx(0.01)
     assert len(fake.calls) == 5 and r.params.F_max == pytest.approx(1.01 * T.F_max)
 
     # one round only (the quick study), or switched off: F_max is never free
-    for kw in (dict(max_rounds=1), dict(max_rounds=2, free_F_max=False)):
+    for kw in (dict(max_rounds=1), dict(max_rounds=2, free_F_max=False, joint=False)):
         fake = _FakeFit(static_answers=[{**geo, "F_max": T.F_max}] * 2,
                         dynamic_answers=[dyn_true] * 2)
         monkeypatch.setattr(dynamic_problem, "fit", fake)
         r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t", **kw)
         assert all(c[1] == hc.DYNAMIC for c in fake.calls if "dynamic" in c[0]), kw
         assert not r.options["free_F_max"]
+        assert not any("joint" in c[0] for c in fake.calls) and r.joint is None
+
+
+def test_rounds_end_with_the_joint_fit_from_the_alternation(monkeypatch, truth, dyn_trials):
+    """With joint: R1 static, R1 dynamic + F_max, R2 static, then the joint fit of
+    all ten parameters from R2's static and R1's dynamic values, whose values are reported
+    — even when R2's static fit disagrees with R1 (no second stage 2)."""
+    T = truth
+    geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
+    dyn_r1 = {n: 1.1 * getattr(T, n) for n in hc.DYNAMIC}
+    r2 = {**geo, "l_see_slack": 1.05 * T.l_see_slack, "F_max": 1.01 * T.F_max}
+    final = {**{n: getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}}
+    fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
+                    dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, final])
+    monkeypatch.setattr(dynamic_problem, "fit", fake)
+    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                                        max_rounds=4, joint=True)
+    assert [c[0] for c in fake.calls] == ["animal t static, round 1",
+                                         "animal t dynamic + F_max, round 1",
+                                         "animal t static, round 2", "animal t joint"]
+    assert fake.calls[3][1] == joint_problem.NAMES
+    start = fake.calls[3][2]
+    for n, v in {**dyn_r1, **r2}.items():
+        assert start[n] == pytest.approx(v, rel=1e-12), n
+    assert r.joint is not None and r.options["joint"]
+    for n, v in final.items():
+        assert getattr(r.params, n) == pytest.approx(v, rel=1e-12), n
+    assert r.params.l_pee_slack == pytest.approx(r.params.l_ce_opt, rel=1e-12)   # tied
+    j = r.rounds[-1]
+    assert j["stage"] == "joint" and j["round"] == 2
+    assert j["max_rel_change"] == pytest.approx(1 - 1 / 1.05, rel=1e-9)     # l_SEE,0
+    # the reported RMSEs are the joint fit's parts, in % of the fitted F_max
+    scale = r2["F_max"] / T.F_max
+    assert r.rmse_rel == pytest.approx(0.1 * scale) and r.static_rmse_fmax == pytest.approx(0.01 * scale)
+    d = r.to_dict()
+    assert d["joint"]["label"] == "animal t joint" and d["rmse_rel"] == pytest.approx(r.rmse_rel)
 
 
 # -- failures, checkpoints, processes -----------------------------------------------------------

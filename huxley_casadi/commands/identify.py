@@ -46,6 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "article's procedure); by default the first dynamic fit also fits "
                         "F_max, which the 100-Hz plateau (q < 1) leaves coupled to the "
                         "activation parameters")
+    p.add_argument("--joint", action="store_true",
+                   help="experimental: stop the alternation after round 2's static fit and "
+                        "fit all parameters together to every trial (problems/joint.py)")
     p.add_argument("--max-iter", type=int, default=None,
                    help="IPOPT iteration limit per start (default: 100)")
     p.add_argument("--fresh", action="store_true",
@@ -77,7 +80,7 @@ def _find_animal(animals: dict, key: str, path):
 
 def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
              seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
-             free_F_max=True, progress=True, stream=None) -> dict:
+             free_F_max=True, joint=False, progress=True, stream=None) -> dict:
     """Identify one animal of the recording ``data`` and write the result files in ``out``.
 
     Returns the result dict (the content of ``animal_K.json``).
@@ -106,12 +109,13 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
         a.trials, a.fibre_length_rest, animal=a.id, n_starts=starts,
         n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
         checkpoint=ckpt, max_rounds=max_rounds, static_rtol=static_rtol, ipopt=ipopt,
-        free_F_max=free_F_max, progress=progress, stream=stream)
+        free_F_max=free_F_max, joint=joint, progress=progress, stream=stream)
     d = res.to_dict()
     d["provenance"] = provenance(
         dict(data=str(data), animal=str(a.id), starts=starts, static_starts=static_starts,
              workers=workers, scheduler=scheduler, max_rounds=max_rounds,
-             static_rtol=static_rtol, free_F_max=res.options["free_F_max"], ipopt=ipopt,
+             static_rtol=static_rtol, free_F_max=res.options["free_F_max"],
+             joint=res.options["joint"], ipopt=ipopt,
              start_method="sobol (scrambled)",
              simulation_method="collocation"),
         seeds=dict(static=seed, dynamic=seed + 1), wall_time=time.perf_counter() - t0,
@@ -159,7 +163,7 @@ def run(args) -> int:
              static_starts=args.static_starts, workers=args.workers, scheduler=args.scheduler,
              seed=args.seed, max_rounds=args.max_rounds, static_rtol=args.static_rtol,
              max_iter=args.max_iter, fresh=args.fresh, free_F_max=not args.fixed_fmax,
-             progress=not args.quiet)
+             joint=args.joint, progress=not args.quiet)
     return 0
 
 

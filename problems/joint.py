@@ -1,0 +1,106 @@
+"""The joint fit: static and dynamic parameters together, on every trial of one animal.
+
+MODEL.md §8 fits the static parameters to the force–length data (stage 1) and then the
+dynamic ones to the sinusoid and force–frequency trials (stage 2). The two stages share
+parameters through the model: the tetanic plateau depends on τ_act, τ_deact and κ (a
+100-Hz train reaches q ≈ 0.9) and, on the default bond-length grid, on g2 (Δξ = σ: raising
+g2 from 16 000 to 54 000 s⁻¹ moves the isometric plateau by 5e-4 F_max, docs/
+identification.md §5), while the dynamic trials depend on l_SEE,0 and l_CE,opt. Alternating
+the stages then converges to the point where each stage is optimal given the other, which
+is not the optimum of the data as a whole: on virtual animals 1 and 2 it left l_SEE,0 4.6 %
+and l_CE,opt 1.5 % off (about 9 standard errors), with g2 +145 % for animal 1.
+
+This problem is the optional last step of :func:`problems.dynamic.identify_animal`
+(``joint=True``, ``identify --joint``): all ten free
+parameters (``f1, g2, g3, tau_act, tau_deact, kappa, F_max, l_ce_opt, l_see_slack,
+eps_pee``; l_PEE,0 tied to l_CE,opt) fitted to one residual,
+:class:`~huxley_casadi.cost.JointResidual` — the dynamic trials' Eqn 14 and the static
+window means, each window weighted by the precision of its mean — from the alternation's
+end point (one start). Its sensitivities are computed in two passes that re-use the
+compiled steps of the static and the dynamic fit (``sens_groups``), so it compiles
+nothing new.
+
+Status (experimental, 2026-12-16): it does not yet do what it is for. On noise-free data
+(tests/test_identification.py, 3 dynamic + 4 force–length trials of animal 1), from the
+kind of point the alternation leaves (l_SEE,0 +4.6 %, l_CE,opt −1.4 %, g2 ×2.45) it stalls at
+RMSE 0.023 % with g2 +191 % and l_SEE,0 +4.2 %; from 1–10 % off the truth it runs to
+g2 +59 %, l_SEE,0 +1.7 % (RMSE 0.011 %), IPOPT and a plain Gauss–Newton alike. The first
+Gauss–Newton step, dominated by the static misfit, moves far along the weakly determined g2
+direction into another basin. The eccentric cycle's force is also rippled in l_CE,opt on
+the scale of a bond-length cell (central differences err by 0.33, 3.8e-3, 3.8e-5 of the
+column at h = 1e-4, 1e-5, 1e-6). docs/identification.md §5. ::
+
+    problem = prepare(trials, fibre_length_rest, params)     # params: the alternation's
+    fit = identification.fit(problem, starts(problem, params))
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from huxley_casadi.cost import Eqn14Residual, JointResidual, WindowResidual
+from huxley_casadi.identification import DYNAMIC_BOUNDS, LeastSquaresProblem, ParameterSpace
+from huxley_casadi.parameters import DYNAMIC, STATIC, Parameters
+from huxley_casadi.trial import Trial
+
+from . import dynamic as dynamic_problem
+from . import static as static_problem
+
+#: the free parameters, in this order
+NAMES = DYNAMIC + STATIC
+#: one sensitivity pass per stage's compiled step
+SENS_GROUPS = (dynamic_problem.SENS_NAMES, static_problem.SENS_NAMES)
+
+
+def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters, *,
+            animal="?", ipopt: dict | None = None, bounds: dict | None = None) -> LeastSquaresProblem:
+    """The joint problem of one animal.
+
+    Parameters
+    ----------
+    trials : the animal's trials (force_length ones for the windows, sinusoid and
+        force_frequency ones for Eqn 14; others are ignored).
+    fibre_length_rest : fibre length at rest [m] (bounds l_ce_opt, as in stage 1).
+    base : every parameter value; ``base.F_max`` normalises both parts of the residual
+        (a fixed weight; F_max itself is free).
+    bounds : the dynamic parameters' bounds (default ``DYNAMIC_BOUNDS``); the static ones
+        are stage 1's (:func:`problems.static.bounds`).
+    """
+    where = f"animal {animal}"
+    dyn = dynamic_problem.dynamic_trials(trials, where)
+    fl = static_problem.force_length_trials(trials, where)
+    pw = base.pulse_width
+    b = {**dict(bounds or DYNAMIC_BOUNDS), **static_problem.bounds(fl, fibre_length_rest, pw)}
+    space = ParameterSpace.from_bounds({n: b[n] for n in NAMES})
+    F = base.F_max
+    residual = JointResidual(
+        Eqn14Residual([tr.t for tr in dyn], [tr.force for tr in dyn], F),
+        WindowResidual([tr.t for tr in fl], [tr.force for tr in fl],
+                       [static_problem.windows(tr, pw) for tr in fl], F,
+                       labels=[["passive", "active"]] * len(fl)))
+    ratio = base.l_pee_slack / base.l_ce_opt
+    base = base.replace(**space.clip({n: getattr(base, n) for n in space.names}))
+    base = base.replace(l_pee_slack=ratio * base.l_ce_opt)
+    return LeastSquaresProblem(label=f"animal {animal} joint", trials=list(dyn) + list(fl),
+                               residual=residual, base=base, space=space,
+                               sens_names=tuple(n for g in SENS_GROUPS for n in g),
+                               sens_groups=SENS_GROUPS,
+                               ties={"l_pee_slack": ("l_ce_opt", ratio)},
+                               ipopt=dict(ipopt or {}))
+
+
+def starts(problem: LeastSquaresProblem, values: dict | None = None) -> np.ndarray:
+    """One start: ``values`` over the base (default: the base, i.e. the alternation's
+    end point)."""
+    sp = problem.space
+    v = {n: getattr(problem.base, n) for n in sp.names}
+    v.update({n: x for n, x in (values or {}).items() if n in sp.names})
+    return sp.to_z(sp.clip(v))[None, :]
+
+
+def split_rmse(problem: LeastSquaresProblem, fit) -> tuple[float, float]:
+    """(RMSE_rel of the dynamic trials, RMS static window-mean error), both in % of the
+    fitted F_max, from the parts of the joint residual (normalised by the base's F_max)."""
+    scale = problem.residual.dynamic.F_max / fit.params.F_max
+    return fit.part_rmse["dynamic"] * scale, fit.part_rmse["static"] * scale
