@@ -24,11 +24,12 @@ Status (experimental, 2026-12-16): it does not yet do what it is for. On noise-f
 (tests/test_identification.py, 3 dynamic + 4 force–length trials of animal 1), from the
 kind of point the alternation leaves (l_SEE,0 +4.6 %, l_CE,opt −1.4 %, g2 ×2.45) it stalls at
 RMSE 0.023 % with g2 +191 % and l_SEE,0 +4.2 %; from 1–10 % off the truth it runs to
-g2 +59 %, l_SEE,0 +1.7 % (RMSE 0.011 %), IPOPT and a plain Gauss–Newton alike. The first
-Gauss–Newton step, dominated by the static misfit, moves far along the weakly determined g2
-direction into another basin. The eccentric cycle's force is also rippled in l_CE,opt on
-the scale of a bond-length cell (central differences err by 0.33, 3.8e-3, 3.8e-5 of the
-column at h = 1e-4, 1e-5, 1e-6). docs/identification.md §5. ::
+g2 +59 %, l_SEE,0 +1.7 % (RMSE 0.011 %): IPOPT, a plain Gauss–Newton iteration and
+scipy's trust-region least_squares alike. The cost rises slowly along a valley (l_SEE,0 up,
+l_CE,opt down, g2 up) from 0 at the truth, and the eccentric cycle's force is rippled in
+l_CE,opt on the scale of a bond-length cell (central differences err by 0.33, 3.8e-3,
+3.8e-5 of the column at h = 1e-4, 1e-5, 1e-6): on that valley floor the ripple's slope
+makes stationary points. docs/identification.md §5. ::
 
     problem = prepare(trials, fibre_length_rest, params)     # params: the alternation's
     fit = identification.fit(problem, starts(problem, params))

@@ -252,9 +252,10 @@ def test_joint_gradient_matches_central_differences(truth, dyn_trials, fl_trials
 
 
 @pytest.mark.xfail(strict=True, reason="measured 2026-12-16: the joint fit stalls at RMSE "
-                   "0.023 % (noise-free) with g2 +191 %, l_SEE,0 +4.2 %; from 1 % off it runs to "
-                   "g2 +59 %: Gauss-Newton overshoots along the weak g2 direction into another "
-                   "basin (see docs/identification.md §5)")
+                   "0.023 % (noise-free) with g2 +191 %, l_SEE,0 +4.2 %; from 1 % off it ends at "
+                   "g2 +59 %, l_SEE,0 +1.7 %: a flat, rippled valley (l_SEE,0 up, l_CE,opt down, "
+                   "g2 up) where IPOPT, Gauss-Newton and trust-region LM all stop "
+                   "(docs/identification.md §5)")
 def test_joint_fit_recovers_every_parameter_from_the_alternations_bias(truth, dyn_trials, fl_trials):
     """From the kind of point the alternation left on animals 1–2 (l_SEE,0 +4.6 %,
     l_CE,opt −1.4 %, g2 ×2.45, F_max +1 %), the joint fit returns the truth on noise-free
