@@ -29,10 +29,12 @@ scipy's trust-region least_squares alike. The cost rises slowly along a valley (
 l_CE,opt down, g2 up) from 0 at the truth, and the eccentric cycle's force is rippled in
 l_CE,opt on the scale of a bond-length cell (central differences err by 0.33, 3.8e-3,
 3.8e-5 of the column at h = 1e-4, 1e-5, 1e-6): on that valley floor the ripple's slope
-makes stationary points. docs/identification.md §5. ::
+makes stationary points. Both the ripple and the g2 lever come from normalising by the
+isometric moment of the phase-0 lattice while the material points sit at any sub-cell
+phase; docs/identification.md §5 measures that and a prototype remedy. ::
 
     problem = prepare(trials, fibre_length_rest, params)     # params: the alternation's
-    fit = identification.fit(problem, starts(problem, params))
+    fit = identification.fit(problem, starts(problem))       # one start, at params
 """
 from __future__ import annotations
 
