@@ -62,7 +62,29 @@ def rmse_rel(times: Sequence, models: Sequence, measured: Sequence, F_max: float
     return float(100.0 / F_max * np.sqrt(mse))
 
 
-class Eqn14Residual:
+class _StackedResidual:
+    """A residual vector made of per-trial blocks: subclasses give ``sizes`` (rows per
+    trial), ``trial_residual(i, F)`` and ``trial_jacobian(i, dF)``; the stacking is here."""
+
+    sizes: list
+
+    @property
+    def size(self) -> int:
+        return int(sum(self.sizes))
+
+    def residual(self, models: Sequence) -> np.ndarray:
+        return np.concatenate([self.trial_residual(i, m) for i, m in enumerate(models)])
+
+    def jacobian(self, dforces: Sequence) -> np.ndarray:
+        return np.vstack([self.trial_jacobian(i, d) for i, d in enumerate(dforces)])
+
+    def rmse(self, models: Sequence) -> float:
+        """``‖residual(models)‖`` (in the unit of the subclass: see its docstring)."""
+        r = self.residual(models)
+        return float(np.sqrt(r @ r))
+
+
+class Eqn14Residual(_StackedResidual):
     """Eqn 14 as a residual vector over a fixed set of trials.
 
     Parameters
@@ -92,26 +114,11 @@ class Eqn14Residual:
                                  f"{sw.size} times")
         self.sizes = [y.size for y in self.measured]
 
-    @property
-    def size(self) -> int:
-        return int(sum(self.sizes))
-
     def trial_residual(self, i: int, model) -> np.ndarray:
         return self.sqrt_w[i] * (np.asarray(model, dtype=float) - self.measured[i])
 
     def trial_jacobian(self, i: int, dforce) -> np.ndarray:
         return self.sqrt_w[i][:, None] * np.asarray(dforce, dtype=float)
-
-    def residual(self, models: Sequence) -> np.ndarray:
-        return np.concatenate([self.trial_residual(i, m) for i, m in enumerate(models)])
-
-    def jacobian(self, dforces: Sequence) -> np.ndarray:
-        return np.vstack([self.trial_jacobian(i, d) for i, d in enumerate(dforces)])
-
-    def rmse(self, models: Sequence) -> float:
-        """RMSE_rel [%] (Eqn 14), equal to ``‖residual(models)‖``."""
-        r = self.residual(models)
-        return float(np.sqrt(r @ r))
 
     def row_scale(self) -> np.ndarray:
         """``r = row_scale · (F_model − F_meas)`` row by row (for the noise estimate)."""
@@ -130,7 +137,7 @@ class Eqn14Residual:
         return [float(s * np.linalg.norm(self.trial_residual(i, m))) for i, m in enumerate(models)]
 
 
-class WindowResidual:
+class WindowResidual(_StackedResidual):
     """Mean forces over time windows (the static force–length data, MODEL.md §8 step 1).
 
     For the force–length trials the data are one passive force (the mean before the
@@ -182,10 +189,6 @@ class WindowResidual:
         self.targets = [A @ np.asarray(y, dtype=float) for A, y in zip(self.ops, measured)]
         self.sizes = [len(w) for w in windows]
 
-    @property
-    def size(self) -> int:
-        return int(self.n_windows)
-
     def means(self, i: int, force) -> np.ndarray:
         """The window means of a force trace of trial ``i`` [N]."""
         return self.ops[i] @ np.asarray(force, dtype=float)
@@ -195,17 +198,6 @@ class WindowResidual:
 
     def trial_jacobian(self, i: int, dforce) -> np.ndarray:
         return self.scale * (self.ops[i] @ np.asarray(dforce, dtype=float))
-
-    def residual(self, models: Sequence) -> np.ndarray:
-        return np.concatenate([self.trial_residual(i, m) for i, m in enumerate(models)])
-
-    def jacobian(self, dforces: Sequence) -> np.ndarray:
-        return np.vstack([self.trial_jacobian(i, d) for i, d in enumerate(dforces)])
-
-    def rmse(self, models: Sequence) -> float:
-        """RMS window-mean difference [% of F_ref], equal to ``‖residual(models)‖``."""
-        r = self.residual(models)
-        return float(np.sqrt(r @ r))
 
     def row_scale(self) -> np.ndarray:
         """Per row, the factor by which iid sample noise of SD σ becomes the row's noise σ·s."""
@@ -219,7 +211,7 @@ class WindowResidual:
         return h.hexdigest()
 
 
-class JointResidual:
+class JointResidual(_StackedResidual):
     """The dynamic trials' Eqn 14 and the static window means as one residual vector (the
     joint fit of every parameter, :mod:`problems.joint`).
 
@@ -246,18 +238,9 @@ class JointResidual:
         self.n_trials = dynamic.n_trials + static.n_trials
         s_dyn = dynamic.row_scale()
         self.s_bar = float(np.sqrt(np.mean(s_dyn * s_dyn)))
-        s_stat = static.row_scale()
-        alpha = self.s_bar / s_stat
-        self.alpha = []                     # per static trial, its rows' factors
-        k = 0
-        for n in static.sizes:
-            self.alpha.append(alpha[k:k + n])
-            k += n
+        # per static trial, its rows' factors
+        self.alpha = np.split(self.s_bar / static.row_scale(), np.cumsum(static.sizes)[:-1])
         self.sizes = list(dynamic.sizes) + list(static.sizes)
-
-    @property
-    def size(self) -> int:
-        return int(sum(self.sizes))
 
     def trial_residual(self, i: int, model) -> np.ndarray:
         if i < self.n_dyn:
@@ -270,17 +253,6 @@ class JointResidual:
             return self.dynamic.trial_jacobian(i, dforce)
         j = i - self.n_dyn
         return self.alpha[j][:, None] * self.static.trial_jacobian(j, dforce)
-
-    def residual(self, models: Sequence) -> np.ndarray:
-        return np.concatenate([self.trial_residual(i, m) for i, m in enumerate(models)])
-
-    def jacobian(self, dforces: Sequence) -> np.ndarray:
-        return np.vstack([self.trial_jacobian(i, d) for i, d in enumerate(dforces)])
-
-    def rmse(self, models: Sequence) -> float:
-        """``‖residual(models)‖`` (≈ RMSE_rel in % of the dynamic normalising force)."""
-        r = self.residual(models)
-        return float(np.sqrt(r @ r))
 
     def part_rmse(self, models: Sequence) -> dict:
         """``dynamic``: RMSE_rel [% of dynamic.F_max] (Eqn 14); ``static``: RMS window-mean

@@ -135,7 +135,6 @@ class AnimalFit:
     options: dict = field(default_factory=dict)
     wall_time: float = 0.0
     static_rmse_fmax: float = math.nan     # static RMSE in % of the fitted F_max
-
     rmse_rel_final: float = math.nan       # RMSE_rel at params, in % of params.F_max
 
     @property

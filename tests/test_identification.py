@@ -105,20 +105,24 @@ def test_starts_are_seeded_and_inside_the_box(method):
 
 
 # -- the NLP -----------------------------------------------------------------------------------
+def _check_gradient(pb, z, h):
+    """Jᵀr of the evaluator at z against central differences of ½‖r‖² (plain runs)."""
+    ev = idf.Evaluator(pb)
+    e = ev(z)
+    assert e.ok and not e.fd_trials
+    g = e.J.T @ e.r
+    fd = np.array([(ev.cost(z + h * d) - ev.cost(z - h * d)) / (2 * h) for d in np.eye(z.size)])
+    assert np.allclose(g, fd, rtol=2e-5, atol=1e-7 * np.abs(g).max()), (g, fd)
+
+
 def test_gradient_matches_central_differences(truth, dyn_trials):
     """Jᵀr from the forward sensitivities against central differences of ½‖r‖² from plain
     simulations, on noisy data away from the optimum."""
     noisy = _measured(truth, dyn_trials, noise=NOISE, seed=11)
     pb = dynamic_problem.prepare(noisy, truth, animal="test")
-    ev = idf.Evaluator(pb)
     z = pb.space.to_z({n: getattr(truth, n) for n in hc.DYNAMIC}) + np.log(
         [1.1, 0.9, 1.1, 1.05, 0.95, 1.1])
-    e = ev(z)
-    assert e.ok and not e.fd_trials
-    g = e.J.T @ e.r
-    h = 1e-5
-    fd = np.array([(ev.cost(z + h * d) - ev.cost(z - h * d)) / (2 * h) for d in np.eye(z.size)])
-    assert np.allclose(g, fd, rtol=2e-5, atol=1e-7 * np.abs(g).max()), (g, fd)
+    _check_gradient(pb, z, h=1e-5)
 
 
 def test_small_fit_recovers_the_truth(near_truth_fit, truth):
@@ -236,19 +240,13 @@ def test_joint_gradient_matches_central_differences(truth, dyn_trials, fl_trials
     pb = joint_problem.prepare(noisy, 6.0e-3, truth, animal="test")
     assert pb.space.names == joint_problem.NAMES and pb.sens_passes == joint_problem.SENS_GROUPS
     assert [tr.kind for tr in pb.trials] == ["sinusoid"] * 2 + ["force_frequency"] + ["force_length"] * 4
-    ev = idf.Evaluator(pb)
     z = pb.space.to_z({n: getattr(truth, n) for n in joint_problem.NAMES}) + np.log(
         [1.1, 0.9, 1.1, 1.05, 0.95, 1.1, 1.02, 0.99, 1.03, 1.1])
-    e = ev(z)
-    assert e.ok and not e.fd_trials
-    g = e.J.T @ e.r
     # h = 1e-6, not 1e-5: the eccentric cycle's force is strongly curved in l_CE,opt on
     # the scale of a bond-length cell (the discretisation ripple, identification.py); its
     # central-difference error falls as h² (0.33, 3.8e-3, 3.8e-5 of the column's largest
     # entry at h = 1e-4, 1e-5, 1e-6; measured 2026-12-16), so 1e-5 is still truncation.
-    h = 1e-6
-    fd = np.array([(ev.cost(z + h * d) - ev.cost(z - h * d)) / (2 * h) for d in np.eye(z.size)])
-    assert np.allclose(g, fd, rtol=2e-5, atol=1e-7 * np.abs(g).max()), (g, fd)
+    _check_gradient(pb, z, h=1e-6)
 
 
 @pytest.mark.xfail(strict=True, reason="measured 2026-12-16: the joint fit stalls at RMSE "
