@@ -170,10 +170,10 @@ class RadauStepper:
     def _stages(self, Z, n0, q, lm, c, dt, P, k, A=None):
         """Stage values N1, N2 of every point and the two stage residuals, for stage
         lengths Z (l̃_CE); ``A`` the reservoir moments (A0, A1) at the two stages.
-        Returns (res, N2, x2, g2)."""
+        Returns (res, N2, x2, (f2, g2)), the rates at the second stage (the step's end)."""
         m = self.model
         offs = ca.DM(m.grid.offsets)
-        xs, alpha, beta, lce, gs = [], [], [], [], []
+        xs, alpha, beta, lce, fgs = [], [], [], [], []
         for i in range(2):
             l_ce = Z[i] * P["l_ce_opt"]
             x = offs + k * l_ce - c                                    # Eqn 9
@@ -181,7 +181,7 @@ class RadauStepper:
             fiso = elements.f_isom(l_ce, P["l_ce_opt"], P["width"])    # Eqn 4
             xs.append(x)
             lce.append(l_ce)
-            gs.append(g)
+            fgs.append((f, g))
             alpha.append(q[i] * fiso * f)                              # Eqn 7 input
             beta.append(f + g)
         (a11, a12), (a21, a22) = _A
@@ -197,9 +197,10 @@ class RadauStepper:
         N2 = (m11 * r2 - m21 * r1) / det
         # bridges in the reservoir sit at x = ξ + k l_CE: moment A1 + k l_CE A0
         mom = [0.0, 0.0] if A is None else [A[i][1] + k * lce[i] * A[i][0] for i in range(2)]
-        res = ca.vertcat(m.force_balance(N1, lce[0], lm[0], xs[0], mom[0]),
-                         m.force_balance(N2, lce[1], lm[1], xs[1], mom[1]))
-        return res, N2, xs[1], gs[1]
+        # the pruned rates serve M₀ at the current phase too (Eqn 10, model.isometric_moment)
+        res = ca.vertcat(m.force_balance(N1, lce[0], lm[0], xs[0], mom[0], fgs[0]),
+                         m.force_balance(N2, lce[1], lm[1], xs[1], mom[1], fgs[1]))
+        return res, N2, xs[1], fgs[1]
 
     def _shift(self, n, m):
         """Point j takes the value of point j − m (|m| ≤ max_shift); entering points get 0.
@@ -270,7 +271,7 @@ class RadauStepper:
         mdl = self.model
         P = mdl.P
         k, c, lm = pre["k"], pre["c"], pre["lm"]
-        res, n_new, x2, g2 = self._stages(Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k,
+        res, n_new, x2, fg2 = self._stages(Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k,
                                           pre["A"])
         z_new = Z[1]
         l_ce = z_new * P["l_ce_opt"]
@@ -281,7 +282,7 @@ class RadauStepper:
                            (z_new - pre["z"]) / pre["dt"])
         if self.outputs == "all":
             w = self._split_weight(x2, P["sigma"], P["x_split"])
-            out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, g=g2, w=w,
+            out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, fg=fg2, w=w,
                                    moment=A1e + k * l_ce * A0e, flux_below=P["g2"] * A0e)
             # the left edge feeds the reservoir; only the right edge can lose bridges
             out["n_edge"] = ca.fabs(n_new[-1])

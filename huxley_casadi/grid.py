@@ -74,13 +74,3 @@ class BondGrid:
         n_cells = math.ceil((x_hi - x_lo + span) / dxi)
         return cls(dxi=dxi, x_lo=x_lo, x_hi=x_lo + n_cells * dxi)
 
-
-def isometric_lattice(dxi: float, lo: float = -0.6, hi: float = 1.6) -> np.ndarray:
-    """The lattice {j·Δξ} ∩ [lo, hi] on which M₀ (MODEL.md Eqn 10) is summed.
-
-    The steady isometric distribution f/(f+g) vanishes (below 1e-30) outside [−0.6, 1.6]
-    for σ ≤ 0.1; the sum is the same quadrature (same Δξ) as the one of the force.
-    """
-    j0 = math.floor(lo / dxi)
-    j1 = math.ceil(hi / dxi)
-    return dxi * np.arange(j0, j1 + 1)

@@ -53,6 +53,7 @@ import numpy as np
 
 from .cost import Eqn14Residual as _Eqn14
 from .errors import SolverFailure, UserError
+from .model import MODEL_REVISION
 from .parameters import Parameters
 from .simulation import SimulationError, Simulator
 from .trial import Trial
@@ -75,8 +76,9 @@ STALL_ATOL = 1e-6
 
 #: Default IPOPT options (the Hessian is the Gauss–Newton one, given through hess_lag).
 #: The simulated forces carry a small discretisation ripple in some parameters (a CE that
-#: shortens quickly through a slack SEE crosses bond-length cells; the force then varies by
-#: ~3e-4 F_max periodically in l_CE,opt with a period of one cell), so near the optimum
+#: shortens quickly through a slack SEE crosses bond-length cells; the tetanic plateau then
+#: varies periodically in l_CE,opt with a period of one cell: ~3e-4 F_max with model
+#: revision 1, ≤ 4.5e-5 with revision 2, docs/identification.md §5), so near the optimum
 #: the line search can stall before ``tol`` is met. The acceptable-level test stops a start
 #: that has made no progress (|Δf| ≤ 1e-7 in f = ½ RMSE², RMSE in %) for 5 iterations
 #: with a scaled NLP error ≤ 1e-2; such a start is accepted but flagged.
@@ -315,6 +317,7 @@ class LeastSquaresProblem:
                              self.method, type(self.residual).__name__,
                              [STALL_WINDOW, STALL_RTOL, STALL_ATOL, "last <= before + tol"]]).encode())
         h.update(self.residual.digest().encode())
+        h.update(f"model revision {MODEL_REVISION}".encode())
         if self.sens_groups:        # (only when set: the keys of older checkpoints stay valid)
             h.update(json.dumps(self.sens_groups).encode())
         return h.hexdigest()[:20]
@@ -1154,6 +1157,7 @@ def provenance(options: Mapping | None = None, **extra) -> dict:
     from . import __version__
 
     return jsonable(dict(package="huxley_casadi", package_version=__version__,
+                         model_revision=MODEL_REVISION,
                          casadi_version=ca.__version__, numpy_version=np.__version__,
                          scipy_version=scipy.__version__, python_version=platform.python_version(),
                          options=dict(options or {}), **extra))

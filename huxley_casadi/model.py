@@ -20,11 +20,16 @@ import casadi as ca
 import numpy as np
 
 from . import elements, rates
-from ._math import is_symbolic
-from .grid import BondGrid, isometric_lattice
+from .grid import BondGrid
 from .parameters import Parameters
 
 PARAM_NAMES = Parameters.NAMES
+
+#: revision of the discretised model, recorded in every result's provenance and in the
+#: checkpoint keys (a fit checkpointed under another revision is not reused).
+#: 1: M₀ of Eqn 10 summed once on the phase-0 lattice; 2 (2026-12-16): M₀ summed at the
+#: material points' current bond lengths (:func:`isometric_moment`).
+MODEL_REVISION = 2
 
 
 def param_symbols(p: ca.SX) -> dict[str, ca.SX]:
@@ -32,18 +37,26 @@ def param_symbols(p: ca.SX) -> dict[str, ca.SX]:
     return {name: p[i] for i, name in enumerate(PARAM_NAMES)}
 
 
-def isometric_moment(P: dict, dxi: float):
-    """M₀ = Σ_j n_iso(x_j) x_j Δξ on the lattice of spacing Δξ, n_iso = f/(f+g) (Eqn 10).
+def isometric_moment(f, g, x, dxi: float):
+    """M₀ = Δξ Σ_j n_iso(x_j) x_j, n_iso = f/(f+g), at the points' current bond lengths.
 
-    ``P`` maps names to numbers or to CasADi symbols.
+    MODEL.md Eqn 10: M₀ is the force sum of the steady isometric distribution "computed
+    with the same quadrature", so it is summed over the same material points as the force,
+    where they are now. Why not once on a fixed lattice: the points drift to any sub-cell
+    phase φ as the CE moves, and n_iso rises over σ/2.5 ≈ 0.02 h just above x = 0, below
+    the grid spacing; M₀ of the phase-0 lattice then differs from the sum at phase φ by up
+    to 5e-4 of itself on Δξ = 0.05 h, a one-cell ripple in force against CE length that
+    biased the static fit (docs/identification.md §5). Summed at the current points, a
+    steady fused isometric contraction at optimum gives F_CE = F_max at every phase.
+
+    ``f``, ``g``: rates at ``x`` (numpy arrays, or SX vectors; entries of f that are
+    structurally zero — the collocation's pruned points — add nothing and are left out).
     """
-    x = isometric_lattice(dxi)
-    symbolic = is_symbolic(*P.values())
-    xs = ca.DM(x) if symbolic else x
-    f = rates.attachment_rate(xs, P["f1"], P["sigma"])
-    g = rates.detachment_rate(xs, P["g1"], P["g2"], P["g3"], P["sigma"])
-    terms = f / (f + g) * xs
-    return dxi * (ca.sum1(terms) if symbolic else float(np.sum(terms)))
+    if isinstance(f, ca.SX):
+        terms = [f[j] / (f[j] + g[j]) * x[j] for j in range(f.numel()) if not f[j].is_zero()]
+        return dxi * (ca.sum1(ca.vertcat(*terms)) if terms else ca.SX(0))
+    f, g, x = (np.asarray(v, dtype=float) for v in (f, g, x))
+    return dxi * float(np.dot(f / (f + g), x))
 
 
 class HuxleyModel:
@@ -75,7 +88,8 @@ class HuxleyModel:
         self.x_per_m = P["s_opt"] / (2.0 * P["h"] * P["l_ce_opt"])
         # Eqn 9: bond length of every material point
         self.xj = ca.DM(grid.offsets) + self.x_per_m * self.l_ce - self.c
-        self.M0 = isometric_moment(P, grid.dxi)
+        # rates at the points, shared by Eqn 7 and M₀ of Eqn 10
+        self.fg = self.rates_at(self.xj)
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -89,15 +103,18 @@ class HuxleyModel:
             nrm = rates.normals(x, P["sigma"])
         return rates.rates_from_normals(x, nrm, P["f1"], P["g1"], P["g2"], P["g3"], P["sigma"])
 
-    def ce_force(self, n, x, moment=0.0):
-        """F_CE = F_max Σ n_j x_j Δξ / M₀ (Eqn 10).
+    def ce_force(self, n, x, moment=0.0, fg=None):
+        """F_CE = F_max Σ n_j x_j Δξ / M₀ (Eqn 10), M₀ at the same points (:func:`isometric_moment`).
 
         ``moment``: Σ n x Δξ of attached bridges kept outside the grid (the collocation's
         reservoir of bridges that left the window at small x), added to the sum.
+        ``fg``: the rates (f, g) at ``x`` when already computed.
         """
-        return self.P["F_max"] * (self.grid.dxi * ca.dot(n, x) + moment) / self.M0
+        f, g = self.rates_at(x) if fg is None else fg
+        M0 = isometric_moment(f, g, x, self.grid.dxi)
+        return self.P["F_max"] * (self.grid.dxi * ca.dot(n, x) + moment) / M0
 
-    def force_balance(self, n, l_ce, l_mtc, x, moment=0.0):
+    def force_balance(self, n, l_ce, l_mtc, x, moment=0.0, fg=None):
         """The algebraic equation of the DAE, scaled by F_max (MODEL.md §6, Eqn 2):
 
             0 = [F_SEE(l_MTC − l_CE) − F_PEE(l_CE) − F_CE(n, l_CE) − F_reg(l_CE)] / F_max
@@ -106,11 +123,11 @@ class HuxleyModel:
         f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
         f_reg = elements.reg_force(l_ce, P["F_max"], P["l_ce_opt"], P["eps_reg"])
-        return (f_see - f_pee - self.ce_force(n, x, moment) - f_reg) / P["F_max"]
+        return (f_see - f_pee - self.ce_force(n, x, moment, fg) - f_reg) / P["F_max"]
 
-    def n_rate(self, n, q, fiso, x):
+    def n_rate(self, n, q, fiso, x, fg=None):
         """dn_j/dt = q f_isom f(x_j) − (f(x_j) + g(x_j)) n_j (Eqn 7)."""
-        f, g = self.rates_at(x)
+        f, g = self.rates_at(x) if fg is None else fg
         return q * fiso * f - (f + g) * n
 
     def activation(self, gamma, l_ce):
@@ -141,38 +158,41 @@ class HuxleyModel:
     def ode_expr(self):
         q, fiso = self.activation(self.gamma, self.l_ce)
         P = self.P
-        dn = self.n_rate(self.n, q * self.xb, fiso, self.xj)
+        dn = self.n_rate(self.n, q * self.xb, fiso, self.xj, self.fg)
         dgamma = elements.gamma_rate(self.gamma, self.stim, P["tau_act"], P["tau_deact"])
         return ca.vertcat(dn, dgamma)
 
     @cached_property
     def alg_expr(self):
-        return self.force_balance(self.n, self.l_ce, self.l_mtc, self.xj)
+        return self.force_balance(self.n, self.l_ce, self.l_mtc, self.xj, fg=self.fg)
 
-    def outputs_from(self, n, gamma, l_ce, l_mtc, x, g=None, w=None, moment=0.0,
+    def outputs_from(self, n, gamma, l_ce, l_mtc, x, fg=None, w=None, moment=0.0,
                      flux_below=0.0) -> dict:
         """Every reported quantity at one instant (MODEL.md §6–7), from the state.
 
-        ``g``, ``w``: detachment rates and split weights at ``x``, when already computed;
+        ``fg``, ``w``: rates (f, g) and split weights at ``x``, when already computed;
         ``moment``, ``flux_below``: force moment and detachment flux of bridges kept
         outside the grid below it (see collocation.py).
         """
         P = self.P
+        if fg is None:
+            fg = self.rates_at(x)
         q, _ = self.activation(gamma, l_ce)
         f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
-        j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=g, w=w, flux_below=flux_below)
+        j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=fg[1], w=w,
+                                                     flux_below=flux_below)
         return dict(
-            force=f_see, f_ce=self.ce_force(n, x, moment), f_pee=f_pee,
+            force=f_see, f_ce=self.ce_force(n, x, moment, fg), f_pee=f_pee,
             l_ce=l_ce, gamma=gamma, q=q, j1=j1, j2=j2,
             p_cb=p_cb, p_act=p_act, p_tot=p_tot,
-            residual=self.force_balance(n, l_ce, l_mtc, x, moment) * P["F_max"],
+            residual=self.force_balance(n, l_ce, l_mtc, x, moment, fg) * P["F_max"],
             n_edge=ca.fmax(ca.fabs(n[0]), ca.fabs(n[-1])),
         )
 
     @cached_property
     def output_expr(self) -> dict[str, ca.SX]:
-        return self.outputs_from(self.n, self.gamma, self.l_ce, self.l_mtc, self.xj)
+        return self.outputs_from(self.n, self.gamma, self.l_ce, self.l_mtc, self.xj, self.fg)
 
     OUTPUTS = ("force", "f_ce", "f_pee", "l_ce", "gamma", "q", "j1", "j2",
                "p_cb", "p_act", "p_tot", "residual", "n_edge")
@@ -190,7 +210,8 @@ class HuxleyModel:
     def rest_residual(self) -> ca.Function:
         """Passive force balance at rest (n = 0): (z, l_mtc, p) → residual / F_max (§6)."""
         zero = ca.DM.zeros(self.N)
-        r = ca.substitute(self.force_balance(zero, self.l_ce, self.l_mtc, self.xj), self.c, 0)
+        r = ca.substitute(self.force_balance(zero, self.l_ce, self.l_mtc, self.xj, fg=self.fg),
+                         self.c, 0)
         return ca.Function("rest_residual", [self.z, self.l_mtc, self.p], [r])
 
     def dae_functions(self) -> tuple[ca.Function, ca.Function]:

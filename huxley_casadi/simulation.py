@@ -278,13 +278,29 @@ class Simulator:
             except RuntimeError as e:
                 raise SimulationError(f"trial {self.trial.name!r}: IDAS failed: {_first_line(e)}") from None
             xf = np.column_stack([x0, np.asarray(res["xf"])])
-            zf = np.concatenate([[z0], np.asarray(res["zf"]).ravel()])
+            z_idas = np.concatenate([[z0], np.asarray(res["zf"]).ravel()])
             lm = np.concatenate([self.U[3], [float(self.trial.length_spline(self.grid[-1]))]])
             outf = self.model.output_function.map(xf.shape[1])
+            res_idas = np.asarray(outf(xf, z_idas, lm, c, p))[HuxleyModel.OUTPUTS.index("residual")]
+            # l̃_CE is re-solved from the force balance at every output, as on the
+            # sensitivity path: IDAS's Newton test is a WRMS norm over all N + 2 states, in
+            # which the one algebraic component weighs 1/√N, and with M₀ at the current
+            # phase (Eqn 10) the balance is curved on the scale of a cell, so IDAS leaves
+            # residuals up to ~2e-8 F_max (a nonlin_conv_coeff 100× smaller still left
+            # 5e-9, for +30 % evaluations). The state x is IDAS's; z is then consistent.
+            try:
+                zf = np.asarray(self._z_polish(xf.shape[1])(
+                    z_idas.reshape(1, -1), np.vstack([xf, lm.reshape(1, -1),
+                                                      np.tile(np.r_[c, p][:, None], xf.shape[1])]))).ravel()
+            except RuntimeError as e:
+                raise SimulationError(f"trial {self.trial.name!r}: IDAS output: force balance "
+                                      f"not solved: {_first_line(e)}") from None
             Y = np.asarray(outf(xf, zf, lm, c, p))
             st = self._idas.stats()
             stats = {k: st[k] for k in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters")
                      if k in st}
+            stats["idas_max_residual_rel"] = float(np.max(np.abs(res_idas))) / params.F_max
+            stats["max_dz_polish"] = float(np.max(np.abs(zf - z_idas)))
         wall = time.perf_counter() - t0
         Y = Y[:, self.sample_index]
         out = dict(zip(HuxleyModel.OUTPUTS, Y))
@@ -437,12 +453,21 @@ class Simulator:
             Y = mdl.output_function.map(self.grid.size)(xf, zf, lm.reshape(1, -1), c, p)
         return Y[:, self.sample_index.tolist()]
 
+    def _z_polish(self, n: int) -> ca.Function:
+        """:meth:`_z_solver` mapped over ``n`` outputs (built once per IDAS grid)."""
+        key = (id(self.model), n)
+        if getattr(self, "_z_polish_key", None) != key:
+            self._z_polish_fun = self._z_solver(self.model).map(n)
+            self._z_polish_key = key
+        return self._z_polish_fun
+
     @staticmethod
     def _z_solver(mdl: HuxleyModel) -> ca.Function:
         """l̃_CE from the force balance given x, l_MTC, anchor and p (Newton, IFT derivatives)."""
         x = ca.vertcat(mdl.n, mdl.gamma)
         G = ca.Function("alg_z", [mdl.z, ca.vertcat(x, mdl.l_mtc, mdl.c, mdl.p)], [mdl.alg_expr])
-        return ca.rootfinder("z_newton", "newton", G, {"abstol": 1e-13, "max_iter": 30})
+        return ca.rootfinder("z_newton", "newton", G, {"abstol": 1e-13, "abstolStep": 1e-16,
+                                                         "max_iter": 30})
 
     def _rest_z(self, p: ca.MX, params: Parameters):
         """l̃_CE at rest as a differentiable function of ``p`` (Newton from the brentq root)."""

@@ -50,6 +50,7 @@ import numpy as np
 
 from . import protocol
 from .io import Animal, DataError, write_animals
+from .model import MODEL_REVISION
 from .parameter_sets import lemaire2025
 from .parameters import Parameters
 from .simulation import SimulationResult, simulate
@@ -436,7 +437,8 @@ def generate(out, *, seed: int = DEFAULT_SEED, animals: Iterable[int] = ANIMALS,
     summary.run_time = time.perf_counter() - t_start
     provenance = dict(
         generator="huxley_casadi.virtual_lab", generator_version=GENERATOR_VERSION,
-        package_version=__version__, casadi_version=casadi.__version__,
+        package_version=__version__, model_revision=MODEL_REVISION,
+        casadi_version=casadi.__version__,
         numpy_version=np.__version__, h5py_version=h5py.__version__,
         seed=int(seed), bit_generator="PCG64",
         streams="SeedSequence(seed, spawn_key=(animal, zlib.crc32(trial name)))",

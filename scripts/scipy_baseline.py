@@ -1,8 +1,8 @@
 """A straightforward scipy implementation of the same model, for the benchmark only.
 
 The DAE of MODEL.md §6 as an ODE in (n, γ): at every right-hand-side evaluation l_CE is
-found from the force balance (Eqn 2) by a bracketing root finder (given n, F_CE is linear
-in l_CE), then Eqn 7 and Eqn 6 give the derivatives. Integrated with ``solve_ivp`` (BDF),
+found from the force balance (Eqn 2) by a bracketing root finder, then Eqn 7 and Eqn 6 give
+the derivatives. Integrated with ``solve_ivp`` (BDF),
 restarted at every stimulus edge, on the same fixed grid of material points that covers
 the trial's CE excursion as the IDAS run. Numpy only — no CasADi.
 """
@@ -25,18 +25,25 @@ def simulate_scipy(P, trial, dxi=0.05, rtol=1e-6, atol=1e-9, x_lo=-1.0, x_hi=3.5
     offs = grid.offsets
     N = offs.size
     k = P.x_per_m
-    M0 = isometric_moment(P.to_dict(), dxi)
     spline = trial.length_spline
-    fce_scale = P.F_max * dxi / M0
+
+    # M₀ at the points' current phase (Eqn 10, model.isometric_moment), summed on the
+    # lattice of that phase over [−0.6, 1.6] h, where f/(f+g) lives: the same sum as over
+    # the grid's points while they cover it, and still defined at the far ends of the
+    # root bracket, where the grid's points lie outside it and their own sum vanishes
+    lattice = dxi * np.arange(np.floor(-0.6 / dxi) - 1, np.ceil(1.6 / dxi) + 2)
+
+    def f_ce(n, l):
+        x = offs + k * l - c
+        xl = lattice + (x[0] % dxi)
+        f, g = rates.smoothed_rates(xl, P.f1, P.g1, P.g2, P.g3, P.sigma)
+        return P.F_max * dxi * np.dot(n, x) / isometric_moment(f, g, xl, dxi)
 
     def l_ce_of(n, l_mtc):
-        a = np.dot(n, offs - c)              # F_CE = fce_scale (a + k l Σn)
-        b = k * n.sum()
-
         def r(l):
             return (elements.see_force(l_mtc - l, P.F_max, P.l_see_slack, P.eps_see)
                     - elements.pee_force(l, P.F_max, P.l_pee_slack, P.eps_pee)
-                    - fce_scale * (a + b * l)
+                    - f_ce(n, l)
                     - elements.reg_force(l, P.F_max, P.l_ce_opt, P.eps_reg))
         return brentq(r, 0.3 * P.l_ce_opt, min(l_mtc, 3 * P.l_ce_opt), xtol=1e-15, rtol=1e-14)
 

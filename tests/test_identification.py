@@ -249,15 +249,12 @@ def test_joint_gradient_matches_central_differences(truth, dyn_trials, fl_trials
     _check_gradient(pb, z, h=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2026-12-16: the joint fit stalls at RMSE "
-                   "0.023 % (noise-free) with g2 +191 %, l_SEE,0 +4.2 %; from 1 % off it ends at "
-                   "g2 +59 %, l_SEE,0 +1.7 %: a flat, rippled valley (l_SEE,0 up, l_CE,opt down, "
-                   "g2 up) where IPOPT, Gauss-Newton and trust-region LM all stop "
-                   "(docs/identification.md §5)")
 def test_joint_fit_recovers_every_parameter_from_the_alternations_bias(truth, dyn_trials, fl_trials):
     """From the kind of point the alternation left on animals 1–2 (l_SEE,0 +4.6 %,
     l_CE,opt −1.4 %, g2 ×2.45, F_max +1 %), the joint fit returns the truth on noise-free
-    data: all ten parameters, with both parts of the residual at zero."""
+    data: all ten parameters, with both parts of the residual at zero. (With M₀ of a fixed
+    lattice it stalled on a rippled valley, g2 +191 %, l_SEE,0 +4.2 %: docs/identification.md
+    §5.)"""
     T = truth
     off = {"F_max": 1.01, "l_ce_opt": 0.986, "l_see_slack": 1.046, "eps_pee": 1.08,
            "f1": 1.014, "g2": 2.45, "g3": 1.016, "tau_act": 0.98, "tau_deact": 1.02, "kappa": 1.03}

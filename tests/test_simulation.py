@@ -42,6 +42,9 @@ def test_idas_and_collocation_agree(trials):
         rc = hc.simulate(P1, tr, "collocation")
         ri = hc.simulate(P1, tr, "idas")
         assert ri.max_residual <= RESIDUAL_TOL * P1.F_max
+        # l̃_CE is re-solved at the outputs; the correction must stay inside IDAS's own
+        # tolerance on it (reltol 1e-7), else IDAS's trajectory itself would be suspect
+        assert 0 <= ri.stats["max_dz_polish"] < 1e-7
         err = np.max(np.abs(rc.force - ri.force)) / P1.F_max
         assert err < 1e-3, f"{name}: IDAS vs collocation {err:.2e} F_max"
         assert ri.n_states > 4 * rc.n_states     # the fixed grid covers the excursion
@@ -55,8 +58,28 @@ def test_fused_tetanus_at_optimum_gives_f_max():
     r = hc.simulate(P1, tr)
     assert r.gamma[-1] == pytest.approx(1.0, abs=1e-6)
     assert r.q[-1] == pytest.approx(1.0, abs=1e-6)
-    assert r.force[-1] / P1.F_max == pytest.approx(1.0, abs=2e-5)
-    assert r.l_ce[-1] / P1.l_ce_opt == pytest.approx(1.0, abs=1e-6)
+    assert r.force[-1] / P1.F_max == pytest.approx(1.0, abs=1e-9)
+    assert r.l_ce[-1] / P1.l_ce_opt == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("dl", [-1e-3, 0.37e-3, 0.75e-3])
+def test_fused_isometric_plateau_is_q_f_isom_f_max_whatever_g2(dl):
+    """At the steady isometric state n = q f_isom f/(f+g), so Eqn 10 with M₀ summed at the
+    points' current phase gives F_CE = q f_isom F_max exactly, at any CE length and for any
+    g2. With M₀ of a fixed lattice both failed by up to 5e-4 F_max (the sub-cell phase;
+    docs/identification.md §5)."""
+    t = np.arange(0, 1.6 + 1e-12, 1 / 2000.0)
+    pulses = np.arange(0.1, 1.6, 0.004)
+    plateau = []
+    for g2 in (16000.0, 54000.0):
+        P = P1.replace(g2=g2)
+        tr = hc.Trial(t=t, l_mtc=np.full_like(t, P.l_mtc_opt + dl), pulse_times=pulses,
+                      name="fused")
+        r = hc.simulate(P, tr)
+        fiso = elements.f_isom(r.l_ce[-1], P.l_ce_opt, P.width)
+        assert r.f_ce[-1] / (P.F_max * r.q[-1] * fiso) == pytest.approx(1.0, abs=1e-9)
+        plateau.append(r.force[-1] / P.F_max)
+    assert plateau[1] == pytest.approx(plateau[0], abs=1e-9)
 
 
 def test_rest_state_is_passive_and_consistent(trials):

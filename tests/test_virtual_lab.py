@@ -47,6 +47,7 @@ def test_provenance(prov):
     assert prov["generator"] == "huxley_casadi.virtual_lab"
     assert prov["generator_version"] == vl.GENERATOR_VERSION
     assert prov["package_version"] == huxley_casadi.__version__
+    assert prov["model_revision"] == huxley_casadi.model.MODEL_REVISION
     assert prov["seed"] == vl.DEFAULT_SEED and prov["trial_patterns"] == "*"
     assert prov["c12_factor"] > 0
     for k in range(1, 10):
