@@ -21,10 +21,10 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
 4. with ``joint`` (opt-in, experimental; when more than one round is allowed): the alternation
    stops after round 2's stage 1, and all ten parameters are fitted together to every
    trial from that point (:mod:`problems.joint`, one start). The alternation alone settles
-   where each stage is optimal given the other, which is not the optimum of all the data
-   (animals 1 and 2: l_SEE,0 4.6 % off, g2 +145 %; see problems/joint.py); the joint fit's
-   values are the result, and the alternation serves as its start. Not the default: on
-   noise-free test data it does not leave the alternation's biased point (problems/joint.py).
+   where each stage is optimal given the other, which need not be the optimum of all the
+   data (see problems/joint.py); the joint fit's values are the result, and the alternation
+   serves as its start. Not the default: under model revision 2 the alternation alone
+   reaches the static criterion on the animals measured (docs/identification.md §5).
 
 Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
 and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off

@@ -3,12 +3,12 @@
 MODEL.md §8 fits the static parameters to the force–length data (stage 1) and then the
 dynamic ones to the sinusoid and force–frequency trials (stage 2). The two stages share
 parameters through the model: the tetanic plateau depends on τ_act, τ_deact and κ (a
-100-Hz train reaches q ≈ 0.9) and, on the default bond-length grid, on g2 (Δξ = σ: raising
-g2 from 16 000 to 54 000 s⁻¹ moves the isometric plateau by 5e-4 F_max, docs/
-identification.md §5), while the dynamic trials depend on l_SEE,0 and l_CE,opt. Alternating
-the stages then converges to the point where each stage is optimal given the other, which
-is not the optimum of the data as a whole: on virtual animals 1 and 2 it left l_SEE,0 4.6 %
-and l_CE,opt 1.5 % off (about 9 standard errors), with g2 +145 % for animal 1.
+100-Hz train reaches q ≈ 0.9), while the dynamic trials depend on l_SEE,0 and l_CE,opt.
+Alternating the stages converges to the point where each stage is optimal given the other,
+which need not be the optimum of the data as a whole. Under model revision 1 the plateau
+also depended on g2 through the grid (5e-4 F_max), and the alternation left l_SEE,0 4.6 %
+and l_CE,opt 1.5 % off on virtual animals 1 and 2; revision 2 removed that lever
+(docs/identification.md §5).
 
 This problem is the optional last step of :func:`problems.dynamic.identify_animal`
 (``joint=True``, ``identify --joint``): all ten free
@@ -20,18 +20,11 @@ end point (one start). Its sensitivities are computed in two passes that re-use 
 compiled steps of the static and the dynamic fit (``sens_groups``), so it compiles
 nothing new.
 
-Status (experimental, 2026-12-16): it does not yet do what it is for. On noise-free data
-(tests/test_identification.py, 3 dynamic + 4 force–length trials of animal 1), from the
-kind of point the alternation leaves (l_SEE,0 +4.6 %, l_CE,opt −1.4 %, g2 ×2.45) it stalls at
-RMSE 0.023 % with g2 +191 % and l_SEE,0 +4.2 %; from 1–10 % off the truth it runs to
-g2 +59 %, l_SEE,0 +1.7 % (RMSE 0.011 %): IPOPT, a plain Gauss–Newton iteration and
-scipy's trust-region least_squares alike. The cost rises slowly along a valley (l_SEE,0 up,
-l_CE,opt down, g2 up) from 0 at the truth, and the eccentric cycle's force is rippled in
-l_CE,opt on the scale of a bond-length cell (central differences err by 0.33, 3.8e-3,
-3.8e-5 of the column at h = 1e-4, 1e-5, 1e-6): on that valley floor the ripple's slope
-makes stationary points. Both the ripple and the g2 lever come from normalising by the
-isometric moment of the phase-0 lattice while the material points sit at any sub-cell
-phase; docs/identification.md §5 measures that and a prototype remedy. ::
+Status (experimental, 2026-12-16): on noise-free data (tests/test_identification.py, 3
+dynamic + 4 force–length trials of animal 1), from the kind of point the alternation left
+under revision 1 (l_SEE,0 +4.6 %, l_CE,opt −1.4 %, g2 ×2.45) it recovers all ten parameters
+within 0.2 %. Under revision 1 it stalled there on a valley rippled by the grid (g2 +191 %,
+l_SEE,0 +4.2 %), as IPOPT, Gauss–Newton and trust-region least squares all did. ::
 
     problem = prepare(trials, fibre_length_rest, params)     # params: the alternation's
     fit = identification.fit(problem, starts(problem))       # one start, at params
