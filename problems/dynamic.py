@@ -23,8 +23,10 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    trial from that point (:mod:`problems.joint`, one start). The alternation alone settles
    where each stage is optimal given the other, which need not be the optimum of all the
    data (see problems/joint.py); the joint fit's values are the result, and the alternation
-   serves as its start. Not the default: under model revision 2 the alternation alone
-   reaches the static criterion on the animals measured (docs/identification.md §5).
+   serves as its start. Not the default yet: it is measured on two animals only. Under
+   model revision 2 it passes animal 1 (the alternation does too) and brings animal 2 from
+   l_SEE,0 −4.97 % to −2.08 %, which still misses the 2 % criterion
+   (docs/identification.md §5).
 
 Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
 and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off
