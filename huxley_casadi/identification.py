@@ -55,6 +55,7 @@ from .cost import Eqn14Residual as _Eqn14
 from .errors import SolverFailure, UserError
 from .model import MODEL_REVISION
 from .parameters import Parameters
+from .grid import DEFAULT_DXI
 from .simulation import SimulationError, Simulator
 from .trial import Trial
 
@@ -262,6 +263,9 @@ class LeastSquaresProblem:
         the union of other problems' (the joint fit) re-uses their compiled steps this way
         instead of compiling a wider one (minutes per tuple); each pass costs about one
         plain simulation more than a single wide pass would.
+    dxi : spacing of the bond-length grid [h] the trials are simulated on (default
+        :data:`~huxley_casadi.grid.DEFAULT_DXI`; the joint fit's last pass uses half of it,
+        see problems/joint.py).
     """
 
     label: str
@@ -275,8 +279,12 @@ class LeastSquaresProblem:
     method: str = "collocation"
     fd_fallback: bool = True
     sens_groups: tuple[tuple[str, ...], ...] = ()
+    dxi: float = DEFAULT_DXI
 
     def __post_init__(self):
+        if not (np.isfinite(self.dxi) and self.dxi > 0):
+            raise ValueError(f"{self.label}: dxi = {self.dxi!r}: expected a positive grid "
+                             "spacing in units of h")
         if self.sens_groups and tuple(n for g in self.sens_groups for n in g) != tuple(self.sens_names):
             raise ValueError(f"{self.label}: sens_groups {self.sens_groups} do not make up "
                              f"sens_names {self.sens_names}")
@@ -320,6 +328,8 @@ class LeastSquaresProblem:
         h.update(f"model revision {MODEL_REVISION}".encode())
         if self.sens_groups:        # (only when set: the keys of older checkpoints stay valid)
             h.update(json.dumps(self.sens_groups).encode())
+        if self.dxi != DEFAULT_DXI:   # (likewise)
+            h.update(f"dxi {self.dxi!r}".encode())
         return h.hexdigest()[:20]
 
     @property
@@ -349,12 +359,14 @@ def _trial_key(tr: Trial, method: str) -> tuple:
     return (tr.name, method, tr.blebbistatin, tr.smooth_length, h.hexdigest())
 
 
-def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None) -> Simulator:
-    """The process's :class:`Simulator` of ``tr`` (built on first use, then re-used)."""
-    key = _trial_key(tr, method) + (pulse_width,)
+def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None,
+              dxi: float = DEFAULT_DXI) -> Simulator:
+    """The process's :class:`Simulator` of ``tr`` on the grid of spacing ``dxi`` (built on
+    first use, then re-used)."""
+    key = _trial_key(tr, method) + (pulse_width, float(dxi))
     sim = _SIMULATORS.get(key)
     if sim is None:
-        sim = _SIMULATORS[key] = Simulator(tr, method, pulse_width=pulse_width)
+        sim = _SIMULATORS[key] = Simulator(tr, method, pulse_width=pulse_width, dxi=dxi)
     return sim
 
 
@@ -394,7 +406,7 @@ class Evaluator:
     def __init__(self, problem: LeastSquaresProblem):
         self.problem = problem
         pw = problem.base.pulse_width
-        self.sims = [simulator(tr, problem.method, pw) for tr in problem.trials]
+        self.sims = [simulator(tr, problem.method, pw, problem.dxi) for tr in problem.trials]
         sn = problem.sens_names
         n = problem.space.size
         # T[k, j] = ∂θ_{sens k}/∂θ_{free j} before the diagonal z-scaling
@@ -851,7 +863,7 @@ def warm_up(problem: LeastSquaresProblem) -> float:
     the time taken [s]."""
     t0 = time.perf_counter()
     tr = min(problem.trials, key=lambda t: t.t.size)
-    sim = simulator(tr, problem.method, problem.base.pulse_width)
+    sim = simulator(tr, problem.method, problem.base.pulse_width, problem.dxi)
     P = problem.params(np.clip(problem.space.to_z(
         {n: getattr(problem.base, n) for n in problem.space.names}),
         problem.space.z_lower, problem.space.z_upper))

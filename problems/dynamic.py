@@ -53,6 +53,7 @@ import numpy as np
 
 from huxley_casadi.cost import Eqn14Residual
 from huxley_casadi.errors import UserError
+from huxley_casadi.grid import DEFAULT_DXI
 from huxley_casadi.identification import (DYNAMIC_BOUNDS, DYNAMIC_START_BOX, Checkpoint,
                                           FitResult, LeastSquaresProblem, ParameterSpace, fit,
                                           jsonable, sample_starts)
@@ -73,6 +74,15 @@ F_MAX_RANGE = (0.5, 2.0)
 #: literature prior for the dynamic parameters: geometric mean of Table 3 over the animals
 PRIOR = {n: float(np.exp(np.mean([np.log(row[j]) for row in lemaire2025.TABLE3.values()])))
          for j, n in enumerate(DYNAMIC)}
+#: grid spacing [h] of the joint fit's refinement pass (problems/joint.py says why)
+JOINT_REFINED_DXI = DEFAULT_DXI / 2
+#: IPOPT options of that pass, which starts at the first pass's optimum. With the default
+#: barrier (adaptive μ from 0.1) the bound terms' gradient outweighs the cost's near an
+#: optimum, and the first iterations climb away along the flat directions (animal 2,
+#: 2026-12-16: RMSE_rel 0.3028 → 0.3036 → 0.3041 %); a small fixed μ and no push away from
+#: the bounds make it a plain (Gauss–Newton) line-search polish.
+JOINT_REFINED_IPOPT = {"mu_strategy": "monotone", "mu_init": 1e-9, "bound_push": 1e-10,
+                       "bound_frac": 1e-10}
 
 
 def dynamic_trials(trials: Sequence[Trial], where: str = "") -> list[Trial]:
@@ -181,7 +191,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                     seed: int = 0, workers: int = 1, scheduler: str | None = None,
                     checkpoint: Checkpoint | None = None, max_rounds: int = 4,
                     static_rtol: float = 1e-3, prior: dict | None = None,
-                    free_F_max: bool = True, joint: bool = False, ipopt: dict | None = None,
+                    free_F_max: bool = True, joint: bool = False,
+                    joint_dxi: float | None = JOINT_REFINED_DXI, ipopt: dict | None = None,
                     progress: bool = False, stream=None) -> AnimalFit:
     """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
 
@@ -203,6 +214,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         static F_max).
     joint : end with the joint fit of all parameters after round 2's stage 1 (only when
         ``max_rounds`` > 1).
+    joint_dxi : grid spacing [h] of the joint fit's refinement pass, from the first pass's
+        optimum (default ``DEFAULT_DXI / 2``; None or 0 skips it). See problems/joint.py.
     """
     t0 = time.perf_counter()
     base = base or Parameters()
@@ -210,9 +223,12 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     ckpt = checkpoint or Checkpoint(None)
     free_F_max = bool(free_F_max and max_rounds > 1)
     joint = bool(joint and max_rounds > 1)
+    joint_dxi = float(joint_dxi) if joint and joint_dxi else None
     opts = dict(n_starts=n_starts, n_static_starts=n_static_starts, seed=seed,
                 max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn,
                 free_F_max=free_F_max, joint=joint, ipopt=ipopt or {})
+    if joint_dxi is not None:      # (only then: results made without it keep their options)
+        opts["joint_dxi"] = joint_dxi
     rounds: list[dict] = []
     static_vals = None      # the static values the last stage 2 assumed
     sfit = dfit = None
@@ -251,18 +267,30 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     if joint:
         from . import joint as joint_problem      # (it builds on this module)
 
-        jp = joint_problem.prepare(trials, fibre_length_rest, sfit.params.replace(**dyn),
-                                   animal=animal, ipopt=ipopt)
-        jfit = fit(jp, joint_problem.starts(jp), **kw)
-        fits.append(jfit)
-        rmse_rel, static_rmse = joint_problem.split_rmse(jp, jfit)
-        rounds.append(dict(round=len(rounds) // 2 + 1, stage="joint",
-                           values={n: jfit.values[n] for n in joint_problem.NAMES},
-                           F_max=jfit.params.F_max, rmse_rel=rmse_rel, static_rmse=static_rmse,
-                           max_rel_change=_max_rel_change(
-                               {n: jfit.values[n] for n in STATIC},
-                               {n: getattr(jp.base, n) for n in STATIC}),
-                           wall_time=jfit.wall_time))
+        start_params, start_values = sfit.params.replace(**dyn), None
+        passes = [(None, "joint")]
+        if joint_dxi is not None:
+            passes.append((joint_dxi, f"joint, grid {joint_dxi:g} h"))
+        for dxi, stage in passes:
+            extra = {} if dxi is None else {"dxi": dxi}
+            opt = dict(ipopt or {}) if dxi is None else {**JOINT_REFINED_IPOPT, **(ipopt or {})}
+            jp = joint_problem.prepare(trials, fibre_length_rest, start_params, animal=animal,
+                                       ipopt=opt, **extra)
+            jfit = fit(jp, joint_problem.starts(jp, start_values), **kw)
+            fits.append(jfit)
+            rmse_rel, static_rmse = joint_problem.split_rmse(jp, jfit)
+            before = start_values or {n: getattr(jp.base, n) for n in STATIC}
+            rounds.append(dict(round=k, stage=stage,
+                               values={n: jfit.values[n] for n in joint_problem.NAMES},
+                               F_max=jfit.params.F_max, rmse_rel=rmse_rel,
+                               static_rmse=static_rmse, dxi=jp.dxi,
+                               max_rel_change=_max_rel_change(
+                                   {n: jfit.values[n] for n in STATIC},
+                                   {n: before[n] for n in STATIC}),
+                               wall_time=jfit.wall_time))
+            # the next pass starts at this optimum (its base, whose F_max normalises the
+            # residual, stays the same)
+            start_values = {n: jfit.values[n] for n in joint_problem.NAMES}
         return AnimalFit(animal=animal, params=jfit.params, static=sfit, dynamic=dfit,
                          rounds=rounds, multistart=multistart, fits=fits, options=opts,
                          wall_time=time.perf_counter() - t0, static_rmse_fmax=static_rmse,

@@ -20,6 +20,17 @@ end point (one start). Its sensitivities are computed in two passes that re-use 
 compiled steps of the static and the dynamic fit (``sens_groups``), so it compiles
 nothing new.
 
+Why a refinement pass on a grid of half the spacing (:data:`REFINED_DXI`, one start from
+the first pass's optimum): along the valley that joins l_SEE,0, l_CE,opt and the dynamic
+parameters, the cost on the default grid (Δξ = 0.05 h, as wide as the rates' smoothing σ)
+carries a ripple of about 1e-6 (relative 2e-5) on a well only 7e-6 deep, and IPOPT stops in
+one of its dimples. Measured on virtual animal 2 (2026-12-16), on the line from the first
+pass's optimum (l_SEE,0 −2.08 %) to the truth: at Δξ = 0.05 h the cost rose again at the
+first tenth of the way; at Δξ = 0.025 h its second differences were constant to within
+±0.04e-6 (a smooth parabola), with its minimum 58 % of the way to the truth. The first pass
+brings the fit into that well cheaply; the refined pass (two more compiles of the
+sensitivity steps, about 2.5× the cost per evaluation) finishes it.
+
 Status (experimental, 2026-12-16): on noise-free data (tests/test_identification.py, 3
 dynamic + 4 force–length trials of animal 1), from the kind of point the alternation left
 under revision 1 (l_SEE,0 +4.6 %, l_CE,opt −1.4 %, g2 ×2.45) it recovers all ten parameters
@@ -36,6 +47,7 @@ from typing import Sequence
 import numpy as np
 
 from huxley_casadi.cost import Eqn14Residual, JointResidual, WindowResidual
+from huxley_casadi.grid import DEFAULT_DXI
 from huxley_casadi.identification import DYNAMIC_BOUNDS, LeastSquaresProblem, ParameterSpace
 from huxley_casadi.parameters import DYNAMIC, STATIC, Parameters
 from huxley_casadi.trial import Trial
@@ -47,10 +59,13 @@ from . import static as static_problem
 NAMES = DYNAMIC + STATIC
 #: one sensitivity pass per stage's compiled step
 SENS_GROUPS = (dynamic_problem.SENS_NAMES, static_problem.SENS_NAMES)
+#: the grid spacing [h] of the refinement pass (see the module docstring)
+REFINED_DXI = dynamic_problem.JOINT_REFINED_DXI
 
 
 def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters, *,
-            animal="?", ipopt: dict | None = None, bounds: dict | None = None) -> LeastSquaresProblem:
+            animal="?", ipopt: dict | None = None, bounds: dict | None = None,
+            dxi: float = DEFAULT_DXI) -> LeastSquaresProblem:
     """The joint problem of one animal.
 
     Parameters
@@ -62,6 +77,8 @@ def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters,
         (a fixed weight; F_max itself is free).
     bounds : the dynamic parameters' bounds (default ``DYNAMIC_BOUNDS``); the static ones
         are stage 1's (:func:`problems.static.bounds`).
+    dxi : bond-length grid spacing [h] of the simulations (default: the library's; the
+        refinement pass uses ``DEFAULT_DXI / 2``, see :data:`REFINED_DXI`).
     """
     where = f"animal {animal}"
     dyn = dynamic_problem.dynamic_trials(trials, where)
@@ -78,12 +95,13 @@ def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters,
     ratio = base.l_pee_slack / base.l_ce_opt
     base = base.replace(**space.clip({n: getattr(base, n) for n in space.names}))
     base = base.replace(l_pee_slack=ratio * base.l_ce_opt)
-    return LeastSquaresProblem(label=f"animal {animal} joint", trials=list(dyn) + list(fl),
+    label = f"animal {animal} joint" + ("" if dxi == DEFAULT_DXI else f", grid {dxi:g} h")
+    return LeastSquaresProblem(label=label, trials=list(dyn) + list(fl),
                                residual=residual, base=base, space=space,
                                sens_names=tuple(n for g in SENS_GROUPS for n in g),
                                sens_groups=SENS_GROUPS,
                                ties={"l_pee_slack": ("l_ce_opt", ratio)},
-                               ipopt=dict(ipopt or {}))
+                               ipopt=dict(ipopt or {}), dxi=float(dxi))
 
 
 def starts(problem: LeastSquaresProblem, values: dict | None = None) -> np.ndarray:

@@ -277,10 +277,12 @@ class _FakeFit:
 
     def __init__(self, static_answers, dynamic_answers):
         self.static, self.dynamic, self.calls = list(static_answers), list(dynamic_answers), []
+        self.problems = []
 
     def __call__(self, problem, z, **kw):
         names = problem.space.names
         self.calls.append((problem.label, names, problem.space.from_z(z[0])))
+        self.problems.append(problem)
         vals = dict((self.static if "static" in problem.label else self.dynamic).pop(0))
         vals = {n: vals.get(n, getattr(problem.base, n)) for n in names}
         params = problem.base.replace(**vals)
@@ -353,37 +355,85 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
 
 def test_rounds_end_with_the_joint_fit_from_the_alternation(monkeypatch, truth, dyn_trials):
     """With joint: R1 static, R1 dynamic + F_max, R2 static, then the joint fit of
-    all ten parameters from R2's static and R1's dynamic values, whose values are reported
-    — even when R2's static fit disagrees with R1 (no second stage 2)."""
+    all ten parameters from R2's static and R1's dynamic values — even when R2's static
+    fit disagrees with R1 (no second stage 2) — and its refinement on the grid of half the
+    spacing from the first pass's optimum, whose values are reported."""
     T = truth
     geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
     dyn_r1 = {n: 1.1 * getattr(T, n) for n in hc.DYNAMIC}
     r2 = {**geo, "l_see_slack": 1.05 * T.l_see_slack, "F_max": 1.01 * T.F_max}
+    first = {**{n: 1.01 * getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}}
     final = {**{n: getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}}
     fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
-                    dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, final])
+                    dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, first, final])
     monkeypatch.setattr(dynamic_problem, "fit", fake)
     r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
                                         max_rounds=4, joint=True)
+    fine = dynamic_problem.DEFAULT_DXI / 2
     assert [c[0] for c in fake.calls] == ["animal t static, round 1",
                                          "animal t dynamic + F_max, round 1",
-                                         "animal t static, round 2", "animal t joint"]
-    assert fake.calls[3][1] == joint_problem.NAMES
+                                         "animal t static, round 2", "animal t joint",
+                                         f"animal t joint, grid {fine:g} h"]
+    assert fake.calls[3][1] == fake.calls[4][1] == joint_problem.NAMES
     start = fake.calls[3][2]
     for n, v in {**dyn_r1, **r2}.items():
         assert start[n] == pytest.approx(v, rel=1e-12), n
-    assert r.joint is not None and r.options["joint"]
+    # the refinement: half the spacing, its own checkpoint key, from the first pass's optimum
+    p1, p2 = fake.problems[3], fake.problems[4]
+    assert p1.dxi == dynamic_problem.DEFAULT_DXI and p2.dxi == pytest.approx(fine) == 0.025
+    assert p1.key != p2.key
+    assert p2.base.F_max == p1.base.F_max          # the same normalisation of the residual
+    # a polish from an optimum: a small fixed barrier, the start not pushed off the bounds
+    assert p2.ipopt_options()["mu_strategy"] == "monotone" and p2.ipopt_options()["mu_init"] <= 1e-8
+    assert p1.ipopt_options()["mu_strategy"] == "adaptive"
+    for n, v in first.items():
+        assert fake.calls[4][2][n] == pytest.approx(v, rel=1e-12), n
+    assert r.joint is not None and r.options["joint"] and r.options["joint_dxi"] == fine
     for n, v in final.items():
         assert getattr(r.params, n) == pytest.approx(v, rel=1e-12), n
     assert r.params.l_pee_slack == pytest.approx(r.params.l_ce_opt, rel=1e-12)   # tied
-    j = r.rounds[-1]
-    assert j["stage"] == "joint" and j["round"] == 2
-    assert j["max_rel_change"] == pytest.approx(1 - 1 / 1.05, rel=1e-9)     # l_SEE,0
-    # the reported RMSEs are the joint fit's parts, in % of the fitted F_max
+    j1, j2 = r.rounds[-2:]
+    assert j1["stage"] == "joint" and j1["round"] == 2 and j1["dxi"] == p1.dxi
+    assert j1["max_rel_change"] == pytest.approx(1 - 1.01 / 1.05, rel=1e-9)   # l_SEE,0
+    assert j2["stage"] == f"joint, grid {fine:g} h" and j2["dxi"] == pytest.approx(fine)
+    assert j2["max_rel_change"] == pytest.approx(1 - 1 / 1.01, rel=1e-9)      # from pass 1
+    # the reported RMSEs are the last pass's parts, in % of the fitted F_max
     scale = r2["F_max"] / T.F_max
     assert r.rmse_rel == pytest.approx(0.1 * scale) and r.static_rmse_fmax == pytest.approx(0.01 * scale)
     d = r.to_dict()
-    assert d["joint"]["label"] == "animal t joint" and d["rmse_rel"] == pytest.approx(r.rmse_rel)
+    assert d["joint"]["label"] == f"animal t joint, grid {fine:g} h"
+    assert d["rmse_rel"] == pytest.approx(r.rmse_rel)
+
+    # joint_dxi=None: the first pass only (its values are reported)
+    fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
+                    dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, first])
+    monkeypatch.setattr(dynamic_problem, "fit", fake)
+    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                                        max_rounds=4, joint=True, joint_dxi=None)
+    assert fake.calls[-1][0] == "animal t joint" and "joint_dxi" not in r.options
+    assert r.params.f1 == pytest.approx(first["f1"], rel=1e-12)
+
+
+def test_problem_grid_spacing_reaches_the_simulators(monkeypatch, truth, dyn_trials, fl_trials):
+    """A problem's dxi selects simulators on that grid (not the process's default ones),
+    and a bad spacing is refused naming the problem."""
+    pb = joint_problem.prepare(dyn_trials[:1] + fl_trials[:1], 6.0e-3, truth, animal="test")
+    fine = joint_problem.prepare(dyn_trials[:1] + fl_trials[:1], 6.0e-3, truth, animal="test",
+                                 dxi=joint_problem.REFINED_DXI)
+    assert fine.label == "animal test joint, grid 0.025 h" and fine.key != pb.key
+
+    class Recorder:       # (a real Simulator on the fine grid would compile its step)
+        def __init__(self, trial, method, **kw):
+            self.trial, self.dxi = trial, kw["dxi"]
+
+    monkeypatch.setattr(idf, "Simulator", Recorder)
+    monkeypatch.setattr(idf, "_SIMULATORS", {})
+    assert [s.dxi for s in idf.Evaluator(pb).sims] == [0.05] * 2
+    ev = idf.Evaluator(fine)
+    assert [s.dxi for s in ev.sims] == [0.025] * 2 and ev.sims[0].trial is dyn_trials[0]
+    assert idf.simulator(dyn_trials[0], "collocation", truth.pulse_width) is not ev.sims[0]
+    with pytest.raises(ValueError, match="animal test joint.*dxi = -0.1"):
+        joint_problem.prepare(dyn_trials[:1] + fl_trials[:1], 6.0e-3, truth, animal="test", dxi=-0.1)
 
 
 # -- failures, checkpoints, processes -----------------------------------------------------------

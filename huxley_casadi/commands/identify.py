@@ -13,6 +13,12 @@ import sys
 import time
 from pathlib import Path
 
+from ..grid import DEFAULT_DXI
+
+#: the joint fit's second pass is on the grid of half the default spacing (the value of
+#: problems.dynamic.JOINT_REFINED_DXI, which this light module does not import)
+JOINT_REFINED_DXI = DEFAULT_DXI / 2
+
 STATIC_UNITS = {"F_max": "N", "l_ce_opt": "m", "l_see_slack": "m", "eps_pee": "1"}
 DYNAMIC_UNITS = {"f1": "1/s", "g2": "1/s", "g3": "1/s", "tau_act": "s", "tau_deact": "s",
                  "kappa": "1"}
@@ -49,6 +55,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint", action="store_true",
                    help="experimental: stop the alternation after round 2's static fit and "
                         "fit all parameters together to every trial (problems/joint.py)")
+    p.add_argument("--joint-dxi", type=float, default=JOINT_REFINED_DXI, metavar="DXI",
+                   help="with --joint: grid spacing [h] of the joint fit's second pass, from "
+                        "the first pass's optimum on the default grid; 0 skips it "
+                        "(default: %(default)s)")
     p.add_argument("--max-iter", type=int, default=None,
                    help="IPOPT iteration limit per start (default: 100)")
     p.add_argument("--fresh", action="store_true",
@@ -80,7 +90,8 @@ def _find_animal(animals: dict, key: str, path):
 
 def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
              seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
-             free_F_max=True, joint=False, progress=True, stream=None) -> dict:
+             free_F_max=True, joint=False, joint_dxi=JOINT_REFINED_DXI, progress=True,
+             stream=None) -> dict:
     """Identify one animal of the recording ``data`` and write the result files in ``out``.
 
     Returns the result dict (the content of ``animal_K.json``).
@@ -95,6 +106,8 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
         raise UserError(f"--starts {starts} / --static-starts {static_starts}: need at least 1")
     if workers < 1:
         raise UserError(f"--workers {workers}: need at least 1")
+    if joint_dxi is not None and not (joint_dxi >= 0 and joint_dxi < float("inf")):
+        raise UserError(f"--joint-dxi {joint_dxi}: need a grid spacing ≥ 0 [h] (0 skips the pass)")
     animals = io.load_animals(data)
     a = _find_animal(animals, animal, data)
     out = Path(out)
@@ -109,13 +122,14 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
         a.trials, a.fibre_length_rest, animal=a.id, n_starts=starts,
         n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
         checkpoint=ckpt, max_rounds=max_rounds, static_rtol=static_rtol, ipopt=ipopt,
-        free_F_max=free_F_max, joint=joint, progress=progress, stream=stream)
+        free_F_max=free_F_max, joint=joint, joint_dxi=joint_dxi or None, progress=progress,
+        stream=stream)
     d = res.to_dict()
     d["provenance"] = provenance(
         dict(data=str(data), animal=str(a.id), starts=starts, static_starts=static_starts,
              workers=workers, scheduler=scheduler, max_rounds=max_rounds,
              static_rtol=static_rtol, free_F_max=res.options["free_F_max"],
-             joint=res.options["joint"], ipopt=ipopt,
+             joint=res.options["joint"], joint_dxi=res.options.get("joint_dxi"), ipopt=ipopt,
              start_method="sobol (scrambled)",
              simulation_method="collocation"),
         seeds=dict(static=seed, dynamic=seed + 1), wall_time=time.perf_counter() - t0,
@@ -163,7 +177,7 @@ def run(args) -> int:
              static_starts=args.static_starts, workers=args.workers, scheduler=args.scheduler,
              seed=args.seed, max_rounds=args.max_rounds, static_rtol=args.static_rtol,
              max_iter=args.max_iter, fresh=args.fresh, free_F_max=not args.fixed_fmax,
-             joint=args.joint, progress=not args.quiet)
+             joint=args.joint, joint_dxi=args.joint_dxi, progress=not args.quiet)
     return 0
 
 
