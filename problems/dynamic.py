@@ -23,10 +23,15 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    trial from that point (:mod:`problems.joint`, one start). The alternation alone settles
    where each stage is optimal given the other, which need not be the optimum of all the
    data (see problems/joint.py); the joint fit's values are the result, and the alternation
-   serves as its start. Not the default yet: it is measured on two animals only. Under
-   model revision 2 it passes animal 1 (the alternation does too) and brings animal 2 from
-   l_SEE,0 −4.97 % to −2.08 %, which still misses the 2 % criterion
-   (docs/identification.md §5).
+   serves as its start. It ends with a second pass on the grid of half the spacing
+   (``joint_dxi``), from the first pass's optimum, with a small fixed IPOPT barrier
+   (:data:`JOINT_REFINED_IPOPT`): on the default grid the cost along the valley is rippled
+   on the scale of the well. Not the default yet: measured on animals 1, 2 and 4 only,
+   and the second pass costs two 15–17-min compiles (~10.5 GB for gcc) and ~8.5 GB per
+   process. Under model revision 2 the first pass passes animals 1 and 4 (static within
+   0.41 % and 1.31 %) and brings animal 2 from l_SEE,0 −4.97 % to −2.08 %, short of the
+   2 % criterion because of that ripple; the second pass takes animal 2 to +0.07 %, every
+   static parameter within 0.14 % (docs/identification.md §5).
 
 Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
 and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off

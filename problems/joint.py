@@ -29,7 +29,11 @@ pass's optimum (l_SEE,0 −2.08 %) to the truth: at Δξ = 0.05 h the cost rose 
 first tenth of the way; at Δξ = 0.025 h its second differences were constant to within
 ±0.04e-6 (a smooth parabola), with its minimum 58 % of the way to the truth. The first pass
 brings the fit into that well cheaply; the refined pass (two more compiles of the
-sensitivity steps, about 2.5× the cost per evaluation) finishes it.
+sensitivity steps, 15–17 min and ~10.5 GB of memory for gcc each on first use; about 2.5×
+the cost per evaluation) finishes it. It starts at an optimum, where the gradient of
+IPOPT's default barrier outweighs the cost's, so it runs with a small fixed barrier
+(``problems.dynamic.JOINT_REFINED_IPOPT``): with the default one animal 2's RMSE_rel rose
+0.3028 → 0.3036 → 0.3041 % over its first iterations.
 
 Status (experimental, 2026-12-16): on noise-free data (tests/test_identification.py, 3
 dynamic + 4 force–length trials of animal 1), from the kind of point the alternation left
