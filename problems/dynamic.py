@@ -30,8 +30,8 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    and the second pass costs two 15–17-min compiles (~10.5 GB for gcc) and ~8.5 GB per
    process. Under model revision 2 the first pass passes animals 1 and 4 (static within
    0.41 % and 1.31 %) and brings animal 2 from l_SEE,0 −4.97 % to −2.08 %, short of the
-   2 % criterion because of that ripple; the second pass takes animal 2 to +0.07 %, every
-   static parameter within 0.14 % (docs/identification.md §5).
+   2 % criterion because of that ripple; the second pass takes animal 2 to +0.07 % and
+   animal 4 to −0.24 % (every static parameter within 0.24 %; docs/identification.md §5).
 
 Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
 and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off

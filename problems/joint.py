@@ -26,8 +26,9 @@ parameters, the cost on the default grid (Δξ = 0.05 h, as wide as the rates' s
 carries a ripple of about 1e-6 (relative 2e-5) on a well only 7e-6 deep, and IPOPT stops in
 one of its dimples. Measured on virtual animal 2 (2026-12-16), on the line from the first
 pass's optimum (l_SEE,0 −2.08 %) to the truth: at Δξ = 0.05 h the cost rose again at the
-first tenth of the way; at Δξ = 0.025 h its second differences were constant to within
-±0.04e-6 (a smooth parabola), with its minimum 58 % of the way to the truth. The first pass
+first tenth of the way; at Δξ = 0.025 h it was a smooth parabola (second differences
+0.29–0.39e-6, a quadratic fits within 3.4e-8), with its minimum 57 % of the way to the
+truth (docs/identification.md §5). The first pass
 brings the fit into that well cheaply; the refined pass (two more compiles of the
 sensitivity steps, 15–17 min and ~10.5 GB of memory for gcc each on first use; about 2.5×
 the cost per evaluation) finishes it. It starts at an optimum, where the gradient of
