@@ -114,7 +114,7 @@ class HuxleyModel:
         M0 = isometric_moment(f, g, x, self.grid.dxi)
         return self.P["F_max"] * (self.grid.dxi * ca.dot(n, x) + moment) / M0
 
-    def force_balance(self, n, l_ce, l_mtc, x, moment=0.0, fg=None):
+    def force_balance(self, n, l_ce, l_mtc, x, moment=0.0, fg=None, f_ce=None):
         """The algebraic equation of the DAE, scaled by F_max (MODEL.md §6, Eqn 2):
 
             0 = [F_SEE(l_MTC − l_CE) − F_PEE(l_CE) − F_CE(n, l_CE) − F_reg(l_CE)] / F_max
@@ -123,7 +123,9 @@ class HuxleyModel:
         f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
         f_reg = elements.reg_force(l_ce, P["F_max"], P["l_ce_opt"], P["eps_reg"])
-        return (f_see - f_pee - self.ce_force(n, x, moment, fg) - f_reg) / P["F_max"]
+        if f_ce is None:      # (given when the caller has it: M₀ is a sum over the grid)
+            f_ce = self.ce_force(n, x, moment, fg)
+        return (f_see - f_pee - f_ce - f_reg) / P["F_max"]
 
     def n_rate(self, n, q, fiso, x, fg=None):
         """dn_j/dt = q f_isom f(x_j) − (f(x_j) + g(x_j)) n_j (Eqn 7)."""
@@ -182,11 +184,12 @@ class HuxleyModel:
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
         j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=fg[1], w=w,
                                                      flux_below=flux_below)
+        f_ce = self.ce_force(n, x, moment, fg)
         return dict(
-            force=f_see, f_ce=self.ce_force(n, x, moment, fg), f_pee=f_pee,
+            force=f_see, f_ce=f_ce, f_pee=f_pee,
             l_ce=l_ce, gamma=gamma, q=q, j1=j1, j2=j2,
             p_cb=p_cb, p_act=p_act, p_tot=p_tot,
-            residual=self.force_balance(n, l_ce, l_mtc, x, moment, fg) * P["F_max"],
+            residual=self.force_balance(n, l_ce, l_mtc, x, moment, fg, f_ce) * P["F_max"],
             n_edge=ca.fmax(ca.fabs(n[0]), ca.fabs(n[-1])),
         )
 

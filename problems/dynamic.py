@@ -273,14 +273,13 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         from . import joint as joint_problem      # (it builds on this module)
 
         start_params, start_values = sfit.params.replace(**dyn), None
-        passes = [(None, "joint")]
+        passes = [(DEFAULT_DXI, "joint", dict(ipopt or {}))]
         if joint_dxi is not None:
-            passes.append((joint_dxi, f"joint, grid {joint_dxi:g} h"))
-        for dxi, stage in passes:
-            extra = {} if dxi is None else {"dxi": dxi}
-            opt = dict(ipopt or {}) if dxi is None else {**JOINT_REFINED_IPOPT, **(ipopt or {})}
+            passes.append((joint_dxi, f"joint, grid {joint_dxi:g} h",
+                           {**JOINT_REFINED_IPOPT, **(ipopt or {})}))
+        for dxi, stage, opt in passes:
             jp = joint_problem.prepare(trials, fibre_length_rest, start_params, animal=animal,
-                                       ipopt=opt, **extra)
+                                       ipopt=opt, dxi=dxi)
             jfit = fit(jp, joint_problem.starts(jp, start_values), **kw)
             fits.append(jfit)
             rmse_rel, static_rmse = joint_problem.split_rmse(jp, jfit)
