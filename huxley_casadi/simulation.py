@@ -152,6 +152,14 @@ class _Buffered:
         return self._out[i].T
 
 
+#: steps per evaluation of a compiled trajectory. Its buffers hold the state (with the
+#: sensitivities) after every step, so a whole trial in one ``mapaccum`` kept gigabytes per
+#: process (the joint fit: tens of trials × two sensitivity groups × two grids, each buffer
+#: 10⁵ steps × a state of several hundred numbers). In chunks they are bounded and shared
+#: by every trial of a stepper; the arithmetic is the same step after step.
+CHUNK_STEPS = 1024
+
+
 @lru_cache(maxsize=128)
 def _trajectory(stepper: RadauStepper, n_steps: int, jit: bool = True) -> _Buffered:
     return _Buffered(_compiled_step(stepper, jit).mapaccum("radau_traj", n_steps, [0], [0]))
@@ -161,6 +169,27 @@ def _trajectory(stepper: RadauStepper, n_steps: int, jit: bool = True) -> _Buffe
 def _sens_trajectory(stepper: RadauStepper, theta: tuple, n_steps: int, jit: bool = True):
     return _Buffered(_compiled_sens_step(stepper, theta, jit).mapaccum("radau_sens", n_steps,
                                                                        [0], [0]))
+
+
+def _run_chunked(chunk_fun, X0: np.ndarray, U: np.ndarray, p: np.ndarray,
+                 row: int) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate over the columns of ``U`` in chunks of :data:`CHUNK_STEPS` steps.
+
+    ``chunk_fun(n)`` is the buffered ``mapaccum`` of ``n`` steps, (X0, U, p) → (X, Y).
+    Returns the step outputs ``Y`` (n_out × n_steps) and row ``row`` of the state after
+    every step (l̃_CE, for the step-size control)."""
+    n = U.shape[1]
+    Ys, rows = [], []
+    X = np.asarray(X0, dtype=float)
+    for a in range(0, n, CHUNK_STEPS):
+        b = min(a + CHUNK_STEPS, n)
+        traj = chunk_fun(b - a)
+        Y, = traj(X, U[:, a:b], p, outputs=[1])
+        Xs = traj.view(0)
+        rows.append(Xs[row].copy())
+        X = Xs[:, -1].copy()
+        Ys.append(Y)
+    return np.hstack(Ys), np.concatenate(rows)
 
 
 def ce_length_bounds(params: Parameters, trial: Trial, force_bound: float = 2.0) -> tuple[float, float]:
@@ -344,7 +373,6 @@ class Simulator:
         Ustep = self.U.copy()
         Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
         self.Ustep = Ustep
-        self.traj = _trajectory(self.stepper, self.grid.size - 1, self.jit)
 
     def _refinement(self, z_end: np.ndarray, Y: np.ndarray, z0: float, stepper,
                     params) -> np.ndarray | None:
@@ -385,10 +413,10 @@ class Simulator:
                 stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
                 continue
             for attempt in range(MAX_PASSES + 1):
-                traj = (self.traj if stepper is self.stepper else
-                        _trajectory(stepper, self.grid.size - 1, stepper.newton == "unrolled"))
-                Y, = traj(X0, self.Ustep, p, outputs=[1])
-                new = (self._refinement(traj.view(0)[self.model.N + 1], Y, z0, stepper, params)
+                jit = self.jit and stepper.newton == "unrolled"
+                Y, z_end = _run_chunked(lambda n: _trajectory(stepper, n, jit), X0, self.Ustep,
+                                        p, self.model.N + 1)
+                new = (self._refinement(z_end, Y, z0, stepper, params)
                        if attempt < MAX_PASSES
                        else None)
                 if new is None:
@@ -429,8 +457,7 @@ class Simulator:
             c0 = k * z0 * l_opt - mdl.grid.x_lo
             X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0, 0, 0, 0)
             # the SX trajectory (a compiled one has no derivatives)
-            traj = _trajectory(self.stepper, self.grid.size - 1, False).fun
-            _, Y = traj(X0, self.Ustep, p)
+            _, Y = self.stepper.trajectory(self.grid.size - 1)(X0, self.Ustep, p)
             y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[3, 0], c0, p)
             Y = ca.horzcat(y0, Y[: len(HuxleyModel.OUTPUTS), :])
         else:
@@ -528,12 +555,12 @@ class Simulator:
                                "force", self.stepper.iterations, self.stepper.chord)
             X0 = stepper.initial_state(z0, g0, params)
             S0 = self._initial_sensitivity(params, z0, names)
-            traj = _sens_trajectory(stepper, names, self.grid.size - 1, self.jit)
-            Y, = traj(np.concatenate([X0, S0.ravel(order="F")]), self.Ustep, p, outputs=[1])
+            Y, z_end = _run_chunked(lambda n: _sens_trajectory(stepper, names, n, self.jit),
+                                    np.concatenate([X0, S0.ravel(order="F")]), self.Ustep, p,
+                                    self.model.N + 1)
             onames = stepper.output_names
             nres = Y[onames.index("newton_res")]
             lag = Y[onames.index("lag")]
-            z_end = traj.view(0)[self.model.N + 1]
             ok = np.all(nres <= RESIDUAL_TOL) and np.all(lag <= stepper.band)
             if ok and self._refinement(z_end, Y, z0, stepper, params) is None:
                 break

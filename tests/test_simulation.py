@@ -139,6 +139,26 @@ def test_simulator_reruns_without_rebuilding(trials):
     assert np.max(np.abs(a.force - b.force)) > 0.01 * P1.F_max
 
 
+def test_chunked_trajectory_is_the_whole_trial_in_one_mapaccum(trials, monkeypatch):
+    """The compiled trajectory runs in chunks of CHUNK_STEPS steps (bounded buffers): the
+    forces and sensitivities must be those of one mapaccum over the trial, to the bit,
+    including chunks that end mid-trial and a short last chunk."""
+    from huxley_casadi import simulation
+    tr = trials["ff150"]
+
+    def run(chunk):
+        monkeypatch.setattr(simulation, "CHUNK_STEPS", chunk)
+        sim = hc.Simulator(tr)
+        return sim.run(P1), sim.sensitivities(P1, hc.DYNAMIC), sim.grid.size - 1
+
+    whole, (f_w, J_w), n = run(10**9)
+    chunked, (f_c, J_c), n_c = run(97)
+    assert n == n_c and n > 3 * 97 and n % 97     # several chunks and a short last one
+    assert chunked.force.tolist() == whole.force.tolist()
+    assert chunked.l_ce.tolist() == whole.l_ce.tolist()
+    assert f_c.tolist() == f_w.tolist() and J_c.tolist() == J_w.tolist()
+
+
 # -- sensitivities against central finite differences ---------------------------------------
 def _fd(sim, p, name, rel=1e-6):
     v = getattr(p, name)
