@@ -67,6 +67,14 @@ _TAIL = 8.5
 #: above this gets extra Newton iterations (the accepted residual, RESIDUAL_TOL of the
 #: simulator, is 1e-8; the iteration that follows a residual of 1e-11 lands far below it)
 NEWTON_TOL = 1e-11
+#: forward directions per compiled function of the sensitivity step (besides the two w.r.t.
+#: the stage lengths): smaller functions compile in less time and memory, at the price of
+#: repeating the nominal post-step once per group
+SENS_DIRECTIONS = 3
+#: windows of more points than this (finer grids than the default Δξ = 0.05 h, whose
+#: window has 131) get the split sensitivity step; smaller ones keep the fused one, ~15 %
+#: faster to run (measured at Δξ = 0.025 h: 16.3 s against 18.8 s for a 4200-step trial)
+SENS_FUSE_POINTS = 200
 
 
 class RadauStepper:
@@ -349,20 +357,31 @@ class RadauStepper:
             taken = taken + go
         return Z, taken
 
-    def _adaptive(self, name, inputs, post, nres_at, X, U, p, pre, Zs, res_s) -> ca.Function:
+    def _adaptive(self, name, inputs, post, nres_at, X, U, p, pre, Zs, res_s,
+                  fuse: bool = True) -> ca.Function:
         """The unrolled step as an MX Function of ``inputs`` (SX symbols; X, U, p among
-        them): one fused SX function — the fixed Newton iterations, then ``post`` (an SX
-        Function of (Z, *inputs)) at their result — and, only where the final residual
-        (``post`` output ``nres_at[0]``, row ``nres_at[1]``) exceeds :data:`NEWTON_TOL`,
-        :meth:`_refine` and ``post`` again. The outputs are ``post``'s and the number of
-        extra iterations."""
+        them): the fixed Newton iterations, then ``post`` (a Function of (Z, *inputs)) at
+        their result — and, only where the final residual (``post`` output ``nres_at[0]``,
+        row ``nres_at[1]``) exceeds :data:`NEWTON_TOL`, :meth:`_refine` and ``post`` again.
+        The outputs are ``post``'s and the number of extra iterations.
+
+        ``fuse``: Newton and ``post`` (then an SX Function) in one SX function, sharing
+        subexpressions (the step). Otherwise ``post`` (any Function) is called after a
+        separate Newton function, so the generated C holds it once, not once fused and
+        once in the refinement branch (the sensitivity step; see there)."""
         Z = self._newton_base(X, U, p, pre, Zs, res_s)
-        fused = ca.Function(f"{name}_fused", inputs, post.call([Z, *inputs]) + [Z], {"cse": True})
-        self.fused_instructions[name] = fused.n_instructions()
         mx_in = [ca.MX.sym(f"in{i}", v.sparsity()) for i, v in enumerate(inputs)]
         where = [next(i for i, v in enumerate(inputs) if v is w) for w in (X, U, p)]
-        outs = fused(*mx_in)
-        *outs, Zm = outs
+        if fuse:
+            fused = ca.Function(f"{name}_fused", inputs, post.call([Z, *inputs]) + [Z],
+                                {"cse": True})
+            self.fused_instructions[name] = fused.n_instructions()
+            *outs, Zm = fused(*mx_in)
+        else:
+            newton = ca.Function(f"{name}_newton", inputs, [Z], {"cse": True})
+            self.fused_instructions[name] = newton.n_instructions()
+            Zm = newton(*mx_in)
+            outs = post(Zm, *mx_in)
         # the branch: keep the fused result, or refine Z and redo the post-step
         o_s = [ca.MX.sym(f"o{i}", o.sparsity()) for i, o in enumerate(outs)]
         z_s = ca.MX.sym("Z", 2)
@@ -405,8 +424,14 @@ class RadauStepper:
         differentiated — no derivative is taken through the Newton iterations. The stage
         residuals, the new state and the force are differentiated together in 2 + nθ
         forward directions (w.r.t. Z, and along [S; dp/dθ]), and the chain rule through
-        dZ is applied afterwards to the small matrices: one forward sweep instead of one
-        for G_Z, one for G_X S + G_θ and one more for the post-step seeded with dZ.
+        dZ is applied afterwards to the small matrices: forward sweeps in 2 + nθ directions
+        instead of one for G_Z, one for G_X S + G_θ and one more for the post-step seeded
+        with dZ. On windows of more than :data:`SENS_FUSE_POINTS` points the sweep is
+        split into functions of at most :data:`SENS_DIRECTIONS` directions and Newton is
+        not fused with it: the compiler's time and memory grow faster than a function's
+        length (Δξ = 0.025 h, fused: one function of 296 000 lines, 15–17 min and
+        10.5 GB for gcc -O1; split: at most 113 000 lines, 10 min and 4.5 GB;
+        docs/numerics.md).
         """
         if self.newton != "unrolled":
             raise ValueError("sensitivity_step is built on the unrolled stepper")
@@ -421,11 +446,51 @@ class RadauStepper:
             Dp[i, j] = 1.0
         X_new, y, res = self._post_res(Zs, pre)
         out_all = ca.vertcat(res, X_new, y[0])
-        seeds = ca.blockcat([[ca.DM.eye(2), ca.DM.zeros(2, nth)],
-                             [ca.DM.zeros(nx, 2), S],
-                             [ca.DM.zeros(p.numel(), 2), Dp]])
-        T = ca.jtimes(out_all, ca.vertcat(Zs, X, p), seeds)
-        T_Z, T_P = T[:, :2], T[:, 2:]
+        V = ca.vertcat(Zs, X, p)
+        fuse = self.N <= SENS_FUSE_POINTS
+        if fuse:
+            seeds = ca.blockcat([[ca.DM.eye(2), ca.DM.zeros(2, nth)],
+                                 [ca.DM.zeros(nx, 2), S],
+                                 [ca.DM.zeros(p.numel(), 2), Dp]])
+            T = ca.jtimes(out_all, V, seeds)
+            dX_new, dforce = self._implicit_chain(T[:, :2], T[:, 2:], nx)
+            body = ca.Function("sens_body", [Zs, X, S, U, p],
+                               [X_new, ca.vec(dX_new), y, dforce.T], {"cse": True})
+        else:
+            # one SX function for the nominal post-step and the two directions along Z,
+            # and one per group of at most SENS_DIRECTIONS directions along [S; dp/dθ],
+            # called (not inlined) from MX
+            seed_Z = ca.vertcat(ca.DM.eye(2), ca.DM.zeros(nx + p.numel(), 2))
+            nominal = ca.Function("sens_nominal", [Zs, X, U, p],
+                                  [X_new, y, ca.jtimes(out_all, V, seed_Z)], {"cse": True})
+            groups = [list(range(a, min(a + SENS_DIRECTIONS, nth)))
+                      for a in range(0, nth, SENS_DIRECTIONS)]
+            Zm, Xm, Sm, Um, pm = (ca.MX.sym(n, v.sparsity()) for n, v in
+                                  (("Z", Zs), ("X", X), ("S", S), ("U", U), ("p", p)))
+            Xn, yn, T_Z = nominal(Zm, Xm, Um, pm)
+            T_P = []
+            for g, cols in enumerate(groups):
+                Sg = ca.SX.sym("S", nx, len(cols))
+                seed = ca.vertcat(ca.DM.zeros(2, len(cols)), Sg, Dp[:, cols])
+                part = ca.Function(f"sens_directions{g}", [Zs, X, Sg, U, p],
+                                   [ca.jtimes(out_all, V, seed)], {"cse": True})
+                T_P.append(part(Zm, Xm, Sm[:, cols], Um, pm))
+            dX_new, dforce = self._implicit_chain(T_Z, ca.horzcat(*T_P), nx)
+            body = ca.Function("sens_body", [Zm, Xm, Sm, Um, pm],
+                               [Xn, ca.vec(dX_new), yn, dforce.T])
+        nres = self.output_names.index("newton_res")
+        (Xn, dXn, yn, dF, taken), (Xm, Sm, Um, pm) = self._adaptive(
+            "radau_sens", [X, S, U, p], body, (2, nres), X, U, p, pre, Zs, res_s, fuse=fuse)
+        XSm = ca.MX.sym("XS", nx * (1 + nth))
+        f = ca.Function("inner", [Xm, Sm, Um, pm], [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)])
+        out = f(XSm[:nx], ca.reshape(XSm[nx:], nx, nth), Um, pm)
+        return ca.Function("radau_sens_step", [XSm, Um, pm], list(out),
+                           ["XS", "U", "p"], ["XSf", "y"])
+
+    @staticmethod
+    def _implicit_chain(T_Z, T_P, nx: int):
+        """dX⁺/dθ and d force⁺/dθ from the directional derivatives of [G; X⁺; force] along
+        Z (``T_Z``, 2 columns) and along [S; dp/dθ] (``T_P``): dZ = −G_Z⁻¹ (G_X S + G_θ)."""
         G_Z = T_Z[:2, :]
         det = G_Z[0, 0] * G_Z[1, 1] - G_Z[0, 1] * G_Z[1, 0]
         inv = ca.horzcat(ca.vertcat(G_Z[1, 1], -G_Z[1, 0]),
@@ -433,16 +498,7 @@ class RadauStepper:
         dZ = -ca.mtimes(inv, T_P[:2, :])                   # implicit function theorem
         dX_new = ca.mtimes(T_Z[2:2 + nx, :], dZ) + T_P[2:2 + nx, :]
         dforce = ca.mtimes(T_Z[2 + nx:, :], dZ) + T_P[2 + nx:, :]
-        body = ca.Function("sens_body", [Zs, X, S, U, p],
-                           [X_new, ca.vec(dX_new), y, dforce.T], {"cse": True})
-        nres = self.output_names.index("newton_res")
-        (Xn, dXn, yn, dF, taken), (Xm, Sm, Um, pm) = self._adaptive(
-            "radau_sens", [X, S, U, p], body, (2, nres), X, U, p, pre, Zs, res_s)
-        XSm = ca.MX.sym("XS", nx * (1 + nth))
-        f = ca.Function("inner", [Xm, Sm, Um, pm], [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)])
-        out = f(XSm[:nx], ca.reshape(XSm[nx:], nx, nth), Um, pm)
-        return ca.Function("radau_sens_step", [XSm, Um, pm], list(out),
-                           ["XS", "U", "p"], ["XSf", "y"])
+        return dX_new, dforce
 
     def trajectory(self, n_steps: int) -> ca.Function:
         """(X0, U[7 × n_steps], p) → (X[:, n_steps], y[:, n_steps]) by ``mapaccum``."""

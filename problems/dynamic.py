@@ -27,7 +27,7 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    (``joint_dxi``), from the first pass's optimum, with a small fixed IPOPT barrier
    (:data:`JOINT_REFINED_IPOPT`): on the default grid the cost along the valley is rippled
    on the scale of the well. Not the default yet: measured on few animals, and the second
-   pass costs two 15–17-min compiles on first use (~10.5 GB for gcc); the fit itself
+   pass costs two ~10-min compiles on first use (4.5 GB for gcc); the fit itself
    peaks at 1.6 GB per process (docs/benchmark_memory.md). Under model revision 2 the first pass passes animals 1 and 4 (static within
    0.41 % and 1.31 %) and brings animal 2 from l_SEE,0 −4.97 % to −2.08 %, short of the
    2 % criterion because of that ripple; the second pass takes animal 2 to +0.07 % and

@@ -30,7 +30,7 @@ first tenth of the way; at Δξ = 0.025 h it was a smooth parabola (second diffe
 0.29–0.39e-6, a quadratic fits within 3.4e-8), with its minimum 57 % of the way to the
 truth (docs/identification.md §5). The first pass
 brings the fit into that well cheaply; the refined pass (two more compiles of the
-sensitivity steps, 15–17 min and ~10.5 GB of memory for gcc each on first use; about 2.5×
+sensitivity steps, ~10 min and 4.5 GB of memory for gcc each on first use; about 2.5×
 the cost per evaluation) finishes it. It starts at an optimum, where the gradient of
 IPOPT's default barrier outweighs the cost's, so it runs with a small fixed barrier
 (``problems.dynamic.JOINT_REFINED_IPOPT``): with the default one animal 2's RMSE_rel rose

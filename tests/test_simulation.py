@@ -159,6 +159,48 @@ def test_chunked_trajectory_is_the_whole_trial_in_one_mapaccum(trials, monkeypat
     assert f_c.tolist() == f_w.tolist() and J_c.tolist() == J_w.tolist()
 
 
+def _largest_c_function(fun) -> int:
+    """Lines of the longest function in ``fun``'s generated C."""
+    import casadi as ca
+    cg = ca.CodeGenerator("step_code", {"with_header": False})
+    cg.add(fun)
+    code, longest, start = cg.dump().splitlines(), 0, None
+    for i, line in enumerate(code + ["static int casadi_f"]):
+        if line.startswith("static int casadi_f"):
+            if start is not None:
+                longest = max(longest, i - start)
+            start = i
+    return longest
+
+
+def test_split_sensitivity_step_equals_the_fused_one(trials, monkeypatch):
+    """Fine grids get the sensitivity step split into smaller functions (less compiler
+    time and memory); forced onto the default grid, it must give the fused step's numbers
+    over steps with stimulation, and its longest C function must be much shorter."""
+    import casadi as ca
+    from huxley_casadi import collocation, simulation
+    sim = hc.Simulator(trials["con"])
+    st = simulation._stepper(sim._n_window, sim.dxi, sim.x_lo, sim.max_shift, "unrolled",
+                             "force", sim.stepper.iterations, sim.stepper.chord)
+    assert st.N <= collocation.SENS_FUSE_POINTS          # the default grid stays fused
+    theta = ("f1", "g2", "tau_act", "kappa")             # two groups: 3 and 1 directions
+    fused = st.sensitivity_step(theta)
+    monkeypatch.setattr(collocation, "SENS_FUSE_POINTS", 0)
+    split = st.sensitivity_step(theta)
+    z0, g0 = sim.initial_state(P1)
+    XS0 = np.concatenate([st.initial_state(z0, g0, P1),
+                          sim._initial_sensitivity(P1, z0, theta).ravel(order="F")])
+    on = int(np.argmax(sim.Ustep[0] > 0))                # the first stimulated interval
+    U = sim.Ustep[:, :on + 40]
+    a = [np.asarray(v) for v in fused.mapaccum(U.shape[1])(XS0, U, P1.to_vector())]
+    b = [np.asarray(v) for v in split.mapaccum(U.shape[1])(XS0, U, P1.to_vector())]
+    dF = a[1][len(st.output_names):, on:]
+    assert np.max(np.abs(dF)) > 0                        # the sensitivities are not trivial
+    for x, y in zip(a, b):
+        assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(x))
+    assert _largest_c_function(split) < 0.6 * _largest_c_function(fused)
+
+
 # -- sensitivities against central finite differences ---------------------------------------
 def _fd(sim, p, name, rel=1e-6):
     v = getattr(p, name)
