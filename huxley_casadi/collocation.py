@@ -120,7 +120,8 @@ class RadauStepper:
         self.abstol = abstol
         self.max_iter = max_iter
         #: instructions of the fused SX function of each adaptive step built ("radau",
-        #: "radau_sens"): the cost of a step that needs no extra iterations
+        #: "radau_sens"): the cost of a step that needs no extra iterations (of its Newton
+        #: function alone where the sensitivity step is split, see sensitivity_step)
         self.fused_instructions: dict[str, int] = {}
 
     OUTPUT_NAMES_FORCE = ("force", "residual", "n_edge")
