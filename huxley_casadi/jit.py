@@ -68,6 +68,18 @@ def compiled(fun: ca.Function, flags=DEFAULT_FLAGS) -> ca.Function:
     return ca.external(name, str(so))
 
 
+def longest_function(code: str) -> int:
+    """Lines of the longest function in CasADi-generated C ``code``: what the compiler's
+    time and memory follow (see collocation.SENS_FUSE_POINTS)."""
+    longest, start = 0, None
+    for i, line in enumerate(code.splitlines() + ["static int casadi_f"]):
+        if line.startswith("static int casadi_f"):
+            if start is not None:
+                longest = max(longest, i - start)
+            start = i
+    return longest
+
+
 def _compile(cc, flags, code: str, name: str, key: str, so: Path) -> None:
     d = so.parent
     c_file = d / f"{name}_{key}.{os.getpid()}.c"

@@ -354,6 +354,13 @@ class Simulator:
         return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton,
                         "all", iterations, chord)
 
+    @property
+    def sens_stepper(self) -> RadauStepper:
+        """The stepper of the collocation sensitivity passes: force outputs only (the
+        energetics outputs are neither needed nor differentiated)."""
+        return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
+                        "force", self.stepper.iterations, self.stepper.chord)
+
     def _tiers(self):
         """Steppers tried in turn: fast (2 Newton + 1 chord iteration, and extra Newton
         iterations on the steps that need them), robust (CasADi rootfinder)."""
@@ -550,9 +557,7 @@ class Simulator:
         if not self._settled:
             self._nominal_for_sensitivities(params, z0, g0, p)
         for attempt in range(2):
-            # the force-only stepper: energetics outputs are neither needed nor differentiated
-            stepper = _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
-                               "force", self.stepper.iterations, self.stepper.chord)
+            stepper = self.sens_stepper
             X0 = stepper.initial_state(z0, g0, params)
             S0 = self._initial_sensitivity(params, z0, names)
             Y, z_end = _run_chunked(lambda n: _sens_trajectory(stepper, names, n, self.jit),

@@ -26,12 +26,12 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    serves as its start. It ends with a second pass on the grid of half the spacing
    (``joint_dxi``), from the first pass's optimum, with a small fixed IPOPT barrier
    (:data:`JOINT_REFINED_IPOPT`): on the default grid the cost along the valley is rippled
-   on the scale of the well. Not the default yet: measured on few animals, and the second
-   pass costs two ~10-min compiles on first use (4.5 GB for gcc); the fit itself
-   peaks at 1.6 GB per process (docs/benchmark_memory.md). Under model revision 2 the first pass passes animals 1 and 4 (static within
-   0.41 % and 1.31 %) and brings animal 2 from l_SEE,0 −4.97 % to −2.08 %, short of the
-   2 % criterion because of that ripple; the second pass takes animal 2 to +0.07 % and
-   animal 4 to −0.24 % (every static parameter within 0.24 %; docs/identification.md §5).
+   on the scale of the well. With both passes animals 1–5 of the virtual laboratory
+   pass the acceptance (every static parameter within 0.65 %; the default procedure
+   fails animal 2 at l_SEE,0 −4.97 %; docs/identification.md §5). Not the default yet:
+   animals 6–9 are not run, and the second pass costs two ~10-min compiles on first use
+   (4.5 GB for gcc); the fit itself peaks at about 2 GB per process
+   (docs/benchmark_memory.md).
 
 Why F_max is free in the first stage 2: the force–length plateau is ≈ F_max · q(γ_100Hz),
 and q depends on τ_act, τ_deact and κ, so stage 1 with the prior dynamics puts F_max off

@@ -38,7 +38,7 @@ def main(argv=None) -> int:
 
     import casadi as ca
     import huxley_casadi as hc
-    from huxley_casadi import collocation, io, jit, simulation
+    from huxley_casadi import collocation, io, jit
     from problems import joint as jp
 
     cc = jit.compiler()
@@ -52,8 +52,7 @@ def main(argv=None) -> int:
         return 1
     tr = next(t for t in animal.trials if t.kind == "sinusoid")
     sim = hc.Simulator(tr, dxi=args.dxi)
-    st = simulation._stepper(sim._n_window, sim.dxi, sim.x_lo, sim.max_shift, "unrolled",
-                             "force", sim.stepper.iterations, sim.stepper.chord)
+    st = sim.sens_stepper
     version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
     print(f"# compile cost of the sensitivity steps, grid Δξ = {args.dxi:g} h")
     print()
@@ -73,12 +72,7 @@ def main(argv=None) -> int:
         cg = ca.CodeGenerator("step_code", {"with_header": False})
         cg.add(f)
         code = cg.dump()
-        lines, longest, start = code.splitlines() + ["static int casadi_f"], 0, None
-        for i, line in enumerate(lines):
-            if line.startswith("static int casadi_f"):
-                if start is not None:
-                    longest = max(longest, i - start)
-                start = i
+        longest = jit.longest_function(code)
         t0 = time.perf_counter()
         jit.compiled(f)
         t_cc = time.perf_counter() - t0

@@ -162,26 +162,19 @@ def test_chunked_trajectory_is_the_whole_trial_in_one_mapaccum(trials, monkeypat
 def _largest_c_function(fun) -> int:
     """Lines of the longest function in ``fun``'s generated C."""
     import casadi as ca
+    from huxley_casadi.jit import longest_function
     cg = ca.CodeGenerator("step_code", {"with_header": False})
     cg.add(fun)
-    code, longest, start = cg.dump().splitlines(), 0, None
-    for i, line in enumerate(code + ["static int casadi_f"]):
-        if line.startswith("static int casadi_f"):
-            if start is not None:
-                longest = max(longest, i - start)
-            start = i
-    return longest
+    return longest_function(cg.dump())
 
 
 def test_split_sensitivity_step_equals_the_fused_one(trials, monkeypatch):
     """Fine grids get the sensitivity step split into smaller functions (less compiler
     time and memory); forced onto the default grid, it must give the fused step's numbers
     over steps with stimulation, and its longest C function must be much shorter."""
-    import casadi as ca
-    from huxley_casadi import collocation, simulation
+    from huxley_casadi import collocation
     sim = hc.Simulator(trials["con"])
-    st = simulation._stepper(sim._n_window, sim.dxi, sim.x_lo, sim.max_shift, "unrolled",
-                             "force", sim.stepper.iterations, sim.stepper.chord)
+    st = sim.sens_stepper
     assert st.N <= collocation.SENS_FUSE_POINTS          # the default grid stays fused
     theta = ("f1", "g2", "tau_act", "kappa")             # two groups: 3 and 1 directions
     fused = st.sensitivity_step(theta)
