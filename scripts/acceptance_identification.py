@@ -18,6 +18,11 @@ the truth recorded in the file's provenance and prints (and writes to ``--doc``)
   not, whether the identifiability analysis explains it: the deviation lies within three
   standard errors of the fit (log scale) and the parameter takes part in a poorly
   determined eigen-direction, which is named.
+
+The judgements are also written to ``--out``/acceptance.json, merged with those of earlier
+runs (animals run in other processes keep theirs); a report of finished results takes the
+truth's RMSE_rel from there when the data file, the grid and the model revision are the
+same (:func:`floor_key`).
 """
 from __future__ import annotations
 
@@ -56,6 +61,22 @@ def truth_rmse(animal, P, dxi: float | None = None) -> float:
     res = Eqn14Residual([t.t for t in trs], [t.force for t in trs], P.F_max)
     return res.rmse([simulator(t, "collocation", P.pulse_width, dxi or DEFAULT_DXI).run(P).force
                      for t in trs])
+
+
+def floor_key(data, dxi: float | None) -> str:
+    """What the truth's RMSE_rel depends on: the data file's bytes, the grid and the model
+    revision. ``acceptance.json`` keeps each animal's floor under this key, so a report of
+    finished results does not simulate the truth again (minutes per animal on a fine grid)."""
+    import hashlib
+
+    from huxley_casadi.grid import DEFAULT_DXI
+    from huxley_casadi.model import MODEL_REVISION
+
+    h = hashlib.sha1()
+    with open(data, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return f"{h.hexdigest()[:16]} dxi={dxi or DEFAULT_DXI:g} revision={MODEL_REVISION}"
 
 
 def judge(d: dict, P, floor: float) -> dict:
@@ -232,6 +253,9 @@ def main(argv=None) -> int:
     animals = io.load_animals(args.data)
     args.n_file_animals = len(animals)
     results, judged, timing = {}, {}, {}
+    # earlier runs' judgements (other animals, run in other processes) are kept, not lost
+    acc_path = Path(args.out, "acceptance.json")
+    stored = json.loads(acc_path.read_text()) if acc_path.exists() else {}
     for k in args.animals:
         t0 = time.perf_counter()
         if args.report_only:
@@ -255,7 +279,10 @@ def main(argv=None) -> int:
         # the truth's RMSE on the grid the reported values were fitted on
         dxi = (d["provenance"].get("options", {}).get("joint_dxi")
                if d["provenance"].get("options", {}).get("joint") else None)
-        judged[k] = judge(d, P, truth_rmse(a, P, dxi))
+        key = floor_key(args.data, dxi)
+        old = stored.get(k, {})
+        floor = old["floor"] if old.get("floor_key") == key else truth_rmse(a, P, dxi)
+        judged[k] = {**judge(d, P, floor), "floor_key": key}
         j = judged[k]
         print(f"animal {k}: RMSE_rel {d['rmse_rel']:.3f} % (truth {j['floor']:.3f} %), static "
               f"{'ok' if j['static_ok'] else 'NOT ok'}, dynamic {'ok' if j['dynamic_ok'] else 'NOT ok'}, "
@@ -264,9 +291,8 @@ def main(argv=None) -> int:
         text = report(results, judged, timing, args)
         Path(args.doc).parent.mkdir(parents=True, exist_ok=True)
         Path(args.doc).write_text(text)
-        Path(args.out, "acceptance.json").write_text(json.dumps(
-            {kk: {**jj, "wall_time": timing[kk]} for kk, jj in judged.items()}, indent=1,
-            default=float))
+        stored.update({kk: {**jj, "wall_time": timing[kk]} for kk, jj in judged.items()})
+        acc_path.write_text(json.dumps(stored, indent=1, default=float))
     print(text)
     if args.crossval and len(results) > 1:
         from huxley_casadi.commands.crossval import main as cv_main

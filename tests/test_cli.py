@@ -395,6 +395,24 @@ def test_acceptance_report_only_judges_finished_results(work, identified, tmp_pa
     assert "| 1 | 1 | dynamic |" in md and "(F_max free)" in md
     row1 = next(ln for ln in md.splitlines() if ln.startswith("| 1 | 0."))
     assert "| 3.0 |" in row1                       # 60 s + 120 s of starts, from the CSV
+    stored = json.loads((out / "acceptance.json").read_text())
+    assert sorted(stored) == ["1", "2"] and all(stored[k]["ok"] for k in stored)
+    # a report of animal 1 alone takes its stored floor (no simulation) and keeps animal 2's
+    floors = {k: v["floor"] for k, v in stored.items()}
+
+    def no_simulation(*a, **kw):
+        raise AssertionError("the truth was simulated again")
+
+    truth_rmse, acc.truth_rmse = acc.truth_rmse, no_simulation
+    assert acc.main([*argv[:2], "--animals", "1", *argv[4:]]) == 0
+    stored = json.loads((out / "acceptance.json").read_text())
+    assert sorted(stored) == ["1", "2"] and stored["1"]["floor"] == floors["1"]
+    # another model revision (or data file, or grid) is another key: simulated again
+    stored["1"]["floor_key"] += " (other)"
+    (out / "acceptance.json").write_text(json.dumps(stored))
+    with pytest.raises(AssertionError, match="simulated again"):
+        acc.main([*argv[:2], "--animals", "1", *argv[4:]])
+    acc.truth_rmse = truth_rmse
     capsys.readouterr()
     assert acc.main([*argv[:2], "--animals", "1,3", *argv[4:]]) == 1
     assert "animal_3.json" in one_line(capsys.readouterr().err)
