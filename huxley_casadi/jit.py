@@ -18,7 +18,10 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import casadi as ca
@@ -49,23 +52,162 @@ def compiled(fun: ca.Function, flags=DEFAULT_FLAGS) -> ca.Function:
                           "(slower)", RuntimeWarning, stacklevel=2)
             _warned = True
         return fun
-    name = fun.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(fun)
-        src = Path(tmp) / f"{name}.c"
-        cg.generate(str(Path(tmp)) + os.sep)
-        code = src.read_text()
-    key = hashlib.sha1((code + " ".join(flags) + ca.__version__).encode()).hexdigest()[:16]
-    d = cache_dir()
-    so = d / f"{name}_{key}.so"
-    if not so.exists():
+    job = _Job(fun, flags)
+    job.ensure(cc)
+    return ca.external(job.name, str(job.so))
+
+
+def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
+                 progress=None) -> list[str]:
+    """Compile functions into the cache, up to ``jobs`` compilers at once (default: the
+    number of CPUs), so that a later :func:`compiled` of each only loads it.
+
+    gcc compiles one C file on one core, and a sensitivity step takes it minutes. Processes
+    that need several steps would compile them one after the other (or wait on each other's
+    lock, one core idle); compiled here side by side, the first use of a grid costs the
+    longest compile instead of the sum.
+
+    ``recipes``: ``(key, build)`` pairs; ``build()`` returns the CasADi Function and ``key``
+    (a string) names what it builds. Building a step and generating its code takes seconds,
+    so a recipe whose key is recorded in the cache (``recipes/``, written once its library
+    is there) is skipped without building it. The key must therefore change with everything
+    the code depends on; :func:`source_hash` covers this package's code. The library itself
+    is still found by the hash of its generated code, so a stale record costs a compile,
+    never a wrong function. Each function is built while the previous ones compile.
+    ``progress(message)`` is told of each compile. Returns the names of the functions
+    compiled here (not those found in the cache or compiled meanwhile by another process)."""
+    cc = compiler()
+    if cc is None or os.environ.get("HUXLEY_CASADI_NO_JIT"):
+        return []
+    rec_dir = cache_dir() / "recipes"
+    rec_dir.mkdir(exist_ok=True)
+
+    def recorded(key):
+        r = rec_dir / _digest(key, flags)
+        return r.exists() and (cache_dir() / r.read_text().strip()).exists()
+
+    budget = _MemoryBudget(_available_memory())
+    jobs = max(1, jobs or os.cpu_count() or 1)
+    compiled_now = []
+
+    def run(job):
+        if not job.so.exists():
+            if progress:
+                progress(f"compiling {job.name} ({len(job.code) / 1e6:.1f} MB of C; up to "
+                         f"{jobs} compiler(s) at once, cached in {cache_dir()})")
+            with budget(COMPILER_BYTES_PER_BYTE * len(job.code)):
+                if job.ensure(cc):
+                    compiled_now.append(job.name)
+        _write_atomic(rec_dir / _digest(job.recipe, flags), job.so.name)
+
+    # each function is built (seconds, here) while the previous ones compile; the threads
+    # only wait for gcc (the GIL is released while a subprocess runs)
+    seen, futures = set(), []
+    with ThreadPoolExecutor(jobs) as pool:
+        for key, build in recipes:
+            if recorded(key):
+                continue
+            job = _Job(build(), flags)
+            job.recipe = key
+            if job.so in seen:                      # the same code once
+                _write_atomic(rec_dir / _digest(key, flags), job.so.name)
+                continue
+            seen.add(job.so)
+            futures.append(pool.submit(run, job))
+        for f in futures:
+            f.result()                              # a failed compile is raised here
+    return compiled_now
+
+
+#: gcc -O1's peak memory per byte of CasADi-generated C, an upper bound of what was measured
+#: (3.3 GB for the 6.7 MB default-grid sensitivity step, 4.5 GB for the 9.7 MB split
+#: fine-grid one, 0.5 GB for the 2.1 MB step): compilers run side by side only while their
+#: estimates fit in the memory available
+COMPILER_BYTES_PER_BYTE = 500
+
+
+def _available_memory() -> float | None:
+    """MemAvailable of /proc/meminfo [bytes] (None where there is none: no limit)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return 0.8 * float(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+class _MemoryBudget:
+    """Admits compilers while the sum of their estimated peaks fits ``total`` bytes; one
+    compiler is always admitted (a single large one runs alone)."""
+
+    def __init__(self, total: float | None):
+        self.total, self.used, self.running = total, 0.0, 0
+        self.cond = threading.Condition()
+
+    @contextmanager
+    def __call__(self, need: float):
+        with self.cond:
+            while (self.total is not None and self.running
+                   and self.used + need > self.total):
+                self.cond.wait()
+            self.used += need
+            self.running += 1
+        try:
+            yield
+        finally:
+            with self.cond:
+                self.used -= need
+                self.running -= 1
+                self.cond.notify_all()
+
+
+def source_hash() -> str:
+    """A hash of this package's Python sources: a recipe key that includes it changes
+    whenever the code that builds the functions might have."""
+    h = hashlib.sha1()
+    for f in sorted(Path(__file__).parent.rglob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _digest(key: str, flags) -> str:
+    return hashlib.sha1(f"{key} | {' '.join(flags)} | {ca.__version__}".encode()).hexdigest()[:20]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+class _Job:
+    """One function's generated C code and its place in the cache."""
+
+    def __init__(self, fun: ca.Function, flags):
+        self.name, self.flags = fun.name(), tuple(flags)
+        with tempfile.TemporaryDirectory() as tmp:
+            cg = ca.CodeGenerator(f"{self.name}.c", {"with_header": False})
+            cg.add(fun)
+            cg.generate(str(Path(tmp)) + os.sep)
+            self.code = (Path(tmp) / f"{self.name}.c").read_text()
+        self.key = hashlib.sha1((self.code + " ".join(self.flags) + ca.__version__).encode()
+                                ).hexdigest()[:16]
+        self.so = cache_dir() / f"{self.name}_{self.key}.so"
+
+    def ensure(self, cc: str) -> bool:
+        """The library in the cache, compiled here unless it is there (or being compiled
+        by another process, which is waited for). Whether it was compiled here."""
+        if self.so.exists():
+            return False
         # one compiler per key: parallel processes (multi-start workers) wait for it
-        with open(d / f"{name}_{key}.lock", "w") as lock:
+        with open(self.so.with_suffix(".lock"), "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
-            if not so.exists():
-                _compile(cc, flags, code, name, key, so)
-    return ca.external(name, str(so))
+            if self.so.exists():
+                return False
+            _compile(cc, self.flags, self.code, self.name, self.key, self.so)
+            return True
 
 
 def longest_function(code: str) -> int:

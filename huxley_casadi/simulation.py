@@ -29,7 +29,7 @@ from .errors import SolverFailure
 from .collocation import RadauStepper
 from .grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
 from .idas import make_integrator
-from .jit import compiled
+from .jit import compile_many, compiled, source_hash
 from .model import HuxleyModel, rest_state
 from .parameters import DYNAMIC, Parameters
 from .trial import Trial
@@ -102,9 +102,44 @@ def _compiled_step(stepper: RadauStepper, jit: bool) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
+def _sens_step(stepper: RadauStepper, theta: tuple) -> ca.Function:
+    return stepper.sensitivity_step(theta)
+
+
+@lru_cache(maxsize=32)
 def _compiled_sens_step(stepper: RadauStepper, theta: tuple, jit: bool) -> ca.Function:
-    f = stepper.sensitivity_step(theta)
+    f = _sens_step(stepper, theta)
     return compiled(f) if jit else f
+
+
+def step_recipes(sens_groups=(), dxi: float = DEFAULT_DXI, *, x_lo: float = DEFAULT_X_LO,
+                 x_hi: float = DEFAULT_X_HI, max_shift: int = 63) -> list:
+    """The compile recipes (:func:`jit.compile_many`) of the collocation steps that a
+    :class:`Simulator` with default options loads on this grid: the step, and for each
+    tuple of parameter names in ``sens_groups`` the sensitivity step with respect to them.
+    Sensitivity steps come first (they take the compiler longest)."""
+    dxi, x_lo = float(dxi), float(x_lo)
+    n = BondGrid(dxi, x_lo, float(x_hi)).n_points
+
+    def stepper(outputs):
+        # the arguments of Simulator._get_stepper / sens_stepper, so the same objects
+        return _stepper(n, dxi, x_lo, int(max_shift), "unrolled", outputs, 2, 1)
+
+    where = f"{source_hash()} window {n} x {dxi!r} from {x_lo!r}, shift {int(max_shift)}"
+    recipes = [(f"radau_sens_step {tuple(g)} {where}",
+                lambda g=tuple(g): _sens_step(stepper("force"), g)) for g in sens_groups]
+    return recipes + [(f"radau_step {where}", lambda: stepper("all").step)]
+
+
+def precompile(sens_groups=(), dxi: float = DEFAULT_DXI, *, jobs: int | None = None,
+               progress=None, **window) -> list[str]:
+    """Compile, side by side, the steps of :func:`step_recipes` (``window``: its x_lo,
+    x_hi, max_shift). What is in the cache is skipped without building it, and a later
+    Simulator only loads it. Call it before handing fits to worker processes, which would
+    otherwise each compile one step after another (or wait for another's). ``jobs``:
+    compilers at once (default: the CPUs). Returns the names of the functions compiled."""
+    return compile_many(step_recipes(sens_groups, dxi, **window), jobs=jobs,
+                        progress=progress)
 
 
 class _Buffered:

@@ -576,6 +576,14 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
         f"{min(o.workers, len(specs))} process(es)"
     say(f"{len(specs)} animal(s): identification, model checks, energetics on {where}; "
         f"progress of each in {out / LOG_DIR}/animal_K.log")
+    if not o.scheduler:
+        # a cold cache: the steps every animal loads, compiled side by side once, before
+        # the animals' processes would compile them one after another (or wait for it)
+        from problems.dynamic import compile_steps
+
+        t_c = time.perf_counter()
+        if compile_steps(max_rounds=o.max_rounds, progress=say):
+            say(f"compiled in {_hms(time.perf_counter() - t_c)}")
     t_tasks = time.perf_counter()
     n_done = [0]
 

@@ -59,11 +59,13 @@ import numpy as np
 from huxley_casadi.cost import Eqn14Residual
 from huxley_casadi.errors import UserError
 from huxley_casadi.grid import DEFAULT_DXI
+from huxley_casadi.jit import compile_many
 from huxley_casadi.identification import (DYNAMIC_BOUNDS, DYNAMIC_START_BOX, Checkpoint,
                                           FitResult, LeastSquaresProblem, ParameterSpace, fit,
                                           jsonable, sample_starts)
 from huxley_casadi.parameter_sets import lemaire2025
 from huxley_casadi.parameters import DYNAMIC, STATIC, Parameters
+from huxley_casadi.simulation import step_recipes
 from huxley_casadi.trial import Trial
 
 from . import static as static_problem
@@ -189,6 +191,25 @@ class AnimalFit:
 
 def _max_rel_change(a: dict, b: dict) -> float:
     return max(abs(a[n] / b[n] - 1.0) for n in a)
+
+
+def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool = False,
+                  joint_dxi: float | None = JOINT_REFINED_DXI, jobs: int | None = None,
+                  progress=None) -> list[str]:
+    """Compile side by side the collocation steps that :func:`identify_animal` with these
+    options will load (``simulation.precompile``): the step and the sensitivity steps of
+    stage 1, of stage 2 (with F_max free or not) and, with ``joint``, both groups of the
+    joint fit on its refinement grid (first: they take gcc longest, ~10 min each).
+    Returns the names of the functions compiled (none when the cache holds them)."""
+    groups = [SENS_NAMES_F_MAX if free_F_max and max_rounds > 1 else SENS_NAMES,
+              static_problem.SENS_NAMES]
+    if max_rounds > 1:
+        groups.append(SENS_NAMES)       # later rounds' stage 2 and the joint fit
+    recipes = []
+    if joint and joint_dxi and max_rounds > 1:
+        recipes += step_recipes((SENS_NAMES, static_problem.SENS_NAMES), joint_dxi)
+    recipes += step_recipes(groups, DEFAULT_DXI)
+    return compile_many(recipes, jobs=jobs, progress=progress)
 
 
 def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal="?",

@@ -35,6 +35,18 @@ def isometric_trial(params: hc.Parameters, offset=0.0, rate=100.0, train=0.3, re
                     name=name or f"iso_{offset * 1e3:+.2f}mm_{rate:g}Hz")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_steps():
+    """On a cold compile cache (a new machine, CI): the default grid's steps that most tests
+    load, compiled side by side once at the start (gcc takes minutes for each sensitivity
+    step, and the serial suite would wait for them one after another). A warm cache costs
+    nothing here (the recipes are recorded)."""
+    from huxley_casadi.simulation import precompile
+    from problems import dynamic, static
+
+    precompile((dynamic.SENS_NAMES, static.SENS_NAMES))
+
+
 @pytest.fixture(scope="session")
 def animal1():
     return hc.Parameters.virtual_animal(1)
