@@ -68,14 +68,15 @@ def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
     longest compile instead of the sum.
 
     ``recipes``: ``(key, build)`` pairs; ``build()`` returns the CasADi Function and ``key``
-    (a string) names what it builds. Building a step and generating its code takes seconds,
-    so a recipe whose key is recorded in the cache (``recipes/``, written once its library
-    is there) is skipped without building it. The key must therefore change with everything
-    the code depends on; :func:`source_hash` covers this package's code. The library itself
-    is still found by the hash of its generated code, so a stale record costs a compile,
-    never a wrong function. Each function is built while the previous ones compile.
-    ``progress(message)`` is told of each compile. Returns the names of the functions
-    compiled here (not those found in the cache or compiled meanwhile by another process)."""
+    (a string, ``"label | details"``: progress shows the label) names what it builds.
+    Building a step and generating its code takes seconds, so a recipe whose key is
+    recorded in the cache (``recipes/``, written once its library is there) is skipped
+    without building it. The key must therefore change with everything the code depends
+    on; :func:`source_hash` covers this package's code. The library itself is still found
+    by the hash of its generated code, so a stale record costs a compile, never a wrong
+    function. Each function is built while the previous ones compile. ``progress(message)``
+    is told of each compile. Returns the names of the functions compiled here (not those
+    found in the cache or compiled meanwhile by another process)."""
     cc = compiler()
     if cc is None or os.environ.get("HUXLEY_CASADI_NO_JIT"):
         return []
@@ -93,8 +94,8 @@ def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
     def run(job):
         if not job.so.exists():
             if progress:
-                progress(f"compiling {job.name} ({len(job.code) / 1e6:.1f} MB of C; up to "
-                         f"{jobs} compiler(s) at once, cached in {cache_dir()})")
+                progress(f"compiling {job.recipe.split(' | ')[0]} ({len(job.code) / 1e6:.1f} "
+                         f"MB of C; up to {jobs} compiler(s) at once, cached in {cache_dir()})")
             with budget(COMPILER_BYTES_PER_BYTE * len(job.code)):
                 if job.ensure(cc):
                     compiled_now.append(job.name)

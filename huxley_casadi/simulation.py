@@ -125,10 +125,12 @@ def step_recipes(sens_groups=(), dxi: float = DEFAULT_DXI, *, x_lo: float = DEFA
         # the arguments of Simulator._get_stepper / sens_stepper, so the same objects
         return _stepper(n, dxi, x_lo, int(max_shift), "unrolled", outputs, 2, 1)
 
-    where = f"{source_hash()} window {n} x {dxi!r} from {x_lo!r}, shift {int(max_shift)}"
-    recipes = [(f"radau_sens_step {tuple(g)} {where}",
+    # "label | what else the code depends on" (the label is what progress messages show)
+    grid = f"{n}-point window, Δξ {dxi!r} h"
+    more = f" | x_lo {x_lo!r}, max_shift {int(max_shift)}, sources {source_hash()}"
+    recipes = [(f"radau_sens_step d/d({', '.join(g)}), {grid}{more}",
                 lambda g=tuple(g): _sens_step(stepper("force"), g)) for g in sens_groups]
-    return recipes + [(f"radau_step {where}", lambda: stepper("all").step)]
+    return recipes + [(f"radau_step, {grid}{more}", lambda: stepper("all").step)]
 
 
 def precompile(sens_groups=(), dxi: float = DEFAULT_DXI, *, jobs: int | None = None,

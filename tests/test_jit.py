@@ -119,14 +119,14 @@ def test_identification_compiles_the_steps_its_options_need(monkeypatch):
         [k for k, _ in recipes]) or [])
 
     def groups(keys, dxi):
-        return {k.split(" window")[0].split(" ", 1)[1].rsplit(" ", 1)[0] for k in keys
-                if k.startswith("radau_sens_step") and f"x {dxi!r} " in k}
+        return {k.split("d/d(")[1].split(")")[0] for k in keys
+                if k.startswith("radau_sens_step") and f"Δξ {dxi!r} h" in k}
 
     def steps(keys, dxi):
-        return [k for k in keys if k.startswith("radau_step") and f"x {dxi!r} " in k]
+        return [k for k in keys if k.startswith("radau_step") and f"Δξ {dxi!r} h" in k]
 
     def g(names):
-        return str(tuple(names))
+        return ", ".join(names)
 
     dynamic.compile_steps(max_rounds=1)
     assert groups(seen[-1], DEFAULT_DXI) == {g(dynamic.SENS_NAMES), g(static.SENS_NAMES)}
@@ -138,6 +138,6 @@ def test_identification_compiles_the_steps_its_options_need(monkeypatch):
     fine = joint.REFINED_DXI
     assert groups(seen[-1], fine) == {g(n) for n in joint.SENS_GROUPS}
     assert len(steps(seen[-1], fine)) == 1 and len(seen[-1]) == 7
-    assert all(f"x {fine!r} " in k for k in seen[-1][:2])      # the longest compiles first
+    assert all(f"Δξ {fine!r} h" in k for k in seen[-1][:2])      # the longest compiles first
     dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=None)
     assert len(seen[-1]) == 4 and not groups(seen[-1], fine)
