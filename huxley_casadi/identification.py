@@ -317,6 +317,9 @@ class LeastSquaresProblem:
             for a in (tr.t, tr.l_mtc, tr.pulse_times, tr.force):
                 if a is not None:
                     h.update(np.ascontiguousarray(a).tobytes())
+            if tr.smooth_length and tr.length_interpolation != "gcv":
+                # (only then: the keys of GCV-smoothed trials stay those of older checkpoints)
+                h.update(tr.length_interpolation.encode())
         h.update(self.base.to_vector().tobytes())
         h.update(json.dumps([self.space.names, self.space.lower, self.space.upper,
                              self.space.transforms, self.space.refs, self.sens_names,

@@ -20,6 +20,60 @@ KINDS = ("force_length", "force_frequency", "sinusoid", "metabolic", "unknown")
 L_MIN, L_MAX = 1e-4, 1.0
 
 
+#: a GCV smoothing spline whose residual exceeds this many noise levels has flattened the
+#: movement (measured on a 0.25-mm, 4-Hz sinusoid: 625 noise levels, where the GCV fits of
+#: its other trials stay within 2.3)
+OVERSMOOTHED = 10.0
+
+
+def noise_level(y: np.ndarray) -> float:
+    """The noise of a sampled, possibly quantised signal [its units]: the larger of the
+    quantisation noise q/√12 (q the smallest step between the values taken) and the white
+    noise seen in the second differences (std(Δ²y)/√6; at 2 kHz a movement's own second
+    differences are far below either). 0 for a constant signal."""
+    y = np.asarray(y, dtype=float)
+    gaps = np.diff(np.unique(y))
+    q = float(gaps.min()) if gaps.size else 0.0
+    white = float(np.std(np.diff(y, 2)) / np.sqrt(6.0)) if y.size > 2 else 0.0
+    return max(q / np.sqrt(12.0), white)
+
+
+def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, str]:
+    """A C² smoothing spline through the samples (a piecewise polynomial, knots at ``t``)
+    and how its λ was chosen.
+
+    λ by generalised cross-validation (``scipy.interpolate.make_smoothing_spline``), on the
+    deviation from the mean: on the raw lengths (≈ 8 mm carrying a 0.25-mm movement) GCV
+    flattens the movement. On quantised lengths GCV can still choose a λ that all but
+    flattens it (measured: the 0.25-mm, 4-Hz eccentric sinusoid of virtual animals 6 and 7,
+    0.32 mm off, the velocity off by its whole amplitude, and the truth parameters' force
+    5.5 % F_max RMS off the data instead of 0.3 %). Where the GCV residual exceeds
+    :data:`OVERSMOOTHED` noise levels (:func:`noise_level`), λ is instead the one whose
+    residual RMS equals the noise level (the discrepancy principle; the residual grows
+    with λ)."""
+    from scipy.optimize import brentq
+
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    mu = float(np.mean(y))
+    d = y - mu
+
+    def fit(lam=None):
+        return interpolate.make_smoothing_spline(t, d, lam=lam)
+
+    def rms(spl):
+        return float(np.sqrt(np.mean((spl(t) - d) ** 2)))
+
+    spl, how = fit(), "gcv"
+    sigma = noise_level(y)
+    if sigma > 0 and rms(spl) > OVERSMOOTHED * sigma:
+        # log10 λ from near interpolation (residual ≈ 0) to a near-straight line; t in s
+        e = brentq(lambda e: rms(fit(10.0 ** e)) - sigma, -30.0, 10.0, xtol=1e-3)
+        spl, how = fit(10.0 ** e), f"discrepancy λ={10.0 ** e:.3g}"
+    pp = interpolate.PPoly.from_spline(spl)
+    pp.c[-1] += mu
+    return pp, how
+
+
 def _fail(name: str, msg: str):
     raise ValueError(f"trial {name!r}: {msg}")
 
@@ -123,15 +177,20 @@ class Trial:
     @cached_property
     def length_spline(self) -> interpolate.PPoly:
         """C² cubic interpolation of l_MTC(t) as a piecewise polynomial (knots at samples)."""
+        return self._length_interpolation[0]
+
+    @property
+    def length_interpolation(self) -> str:
+        """How ``length_spline`` was made: ``"interpolating"``, ``"gcv"`` (the smoothing
+        spline with λ by generalised cross-validation) or ``"discrepancy λ=…"`` (GCV had
+        flattened the movement; see :func:`smoothing_spline`)."""
+        return self._length_interpolation[1]
+
+    @cached_property
+    def _length_interpolation(self) -> tuple[interpolate.PPoly, str]:
         if self.smooth_length:
-            # fit the deviation from the mean: on the raw lengths (≈ 8 mm carrying a 0.25-mm
-            # movement) the GCV choice of λ flattens the movement (measured: 0.3 mm off)
-            mu = float(np.mean(self.l_mtc))
-            spl = interpolate.make_smoothing_spline(self.t, self.l_mtc - mu)
-            pp = interpolate.PPoly.from_spline(spl)
-            pp.c[-1] += mu
-            return pp
-        return interpolate.CubicSpline(self.t, self.l_mtc, bc_type="not-a-knot")
+            return smoothing_spline(self.t, self.l_mtc)
+        return interpolate.CubicSpline(self.t, self.l_mtc, bc_type="not-a-knot"), "interpolating"
 
     def time_grid(self, pulse_width: float) -> tuple[np.ndarray, np.ndarray]:
         """Integration grid: the sample times plus every stimulus edge inside the trial.

@@ -69,3 +69,48 @@ def test_smoothing_spline_keeps_a_quantised_movement():
     # a constant length stays constant
     flat = hc.Trial(t=tt, l_mtc=np.full_like(tt, l0), name="flat", smooth_length=True)
     assert np.allclose(flat.length_spline(tt), l0, rtol=0, atol=1e-12)
+
+
+def test_smoothing_spline_where_gcv_flattens_the_movement():
+    """Virtual animal 7's 0.25-mm, 4-Hz eccentric sinusoid as recorded (12-bit lengths): GCV
+    alone chooses a λ that all but flattens the movement; the spline then takes λ by the
+    discrepancy principle and keeps the movement and its velocity."""
+    from scipy import interpolate
+
+    from huxley_casadi import virtual_lab as vl
+    from huxley_casadi.trial import OVERSMOOTHED, noise_level
+
+    P = vl.published(7)
+    exact = vl._protocol_trial(P, 7, "sin_0.25mm_4Hz_ecc", 2000.0)
+    tt, rec = exact.t, vl.measured_length(exact.l_mtc, P.l_mtc_opt)
+    gcv = interpolate.make_smoothing_spline(tt, rec - rec.mean())
+    sigma = noise_level(rec)
+    assert sigma == pytest.approx(4e-3 / 4096 / np.sqrt(12), rel=1e-6)     # quantisation
+    assert np.sqrt(np.mean((gcv(tt) - (rec - rec.mean())) ** 2)) > 100 * sigma
+    tr = hc.Trial(t=tt, l_mtc=rec, name="animal 7 ecc", smooth_length=True)
+    assert tr.length_interpolation.startswith("discrepancy")
+    s = tr.length_spline
+    assert np.sqrt(np.mean((s(tt) - rec) ** 2)) == pytest.approx(sigma, rel=1e-2)
+    assert np.max(np.abs(s(tt) - exact.l_mtc)) < 5e-6
+    v = exact.length_spline(tt, 1)
+    inner = slice(50, -50)
+    assert np.sqrt(np.mean((s(tt, 1) - v)[inner] ** 2)) < 0.03 * np.max(np.abs(v))
+    # where GCV keeps the movement (animal 1's same trial) it is kept, as before
+    P1 = vl.published(1)
+    ex1 = vl._protocol_trial(P1, 1, "sin_0.25mm_4Hz_ecc", 2000.0)
+    tr1 = hc.Trial(t=ex1.t, l_mtc=vl.measured_length(ex1.l_mtc, P1.l_mtc_opt), name="a1",
+                   smooth_length=True)
+    assert tr1.length_interpolation == "gcv"
+    assert np.sqrt(np.mean((tr1.length_spline(ex1.t) - tr1.l_mtc) ** 2)) < OVERSMOOTHED * sigma
+
+
+def test_noise_level_of_quantised_and_of_white_noise():
+    from huxley_casadi.trial import noise_level
+
+    rng = np.random.default_rng(3)
+    t = np.arange(4001) / 2000.0
+    smooth = 1e-3 * np.sin(2 * np.pi * t)
+    assert noise_level(smooth + rng.normal(0, 1e-6, t.size)) == pytest.approx(1e-6, rel=0.05)
+    q = 1e-6
+    assert noise_level(np.round(smooth / q) * q) == pytest.approx(q / np.sqrt(12), rel=1e-6)
+    assert noise_level(np.full(10, 0.008)) == 0.0
