@@ -65,9 +65,10 @@ def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, s
 
     spl, how = fit(), "gcv"
     sigma = noise_level(y)
-    if sigma > 0 and rms(spl) > OVERSMOOTHED * sigma:
-        # log10 λ from near interpolation (residual ≈ 0) to a near-straight line; t in s
-        e = brentq(lambda e: rms(fit(10.0 ** e)) - sigma, -30.0, 10.0, xtol=1e-3)
+    lo, hi = -30.0, 10.0        # log10 λ: near interpolation (residual ≈ 0) … near a line
+    if (sigma > 0 and rms(spl) > OVERSMOOTHED * sigma
+            and rms(fit(10.0 ** hi)) > sigma):   # (else a noise-sized signal: GCV stays)
+        e = brentq(lambda e: rms(fit(10.0 ** e)) - sigma, lo, hi, xtol=1e-3)
         spl, how = fit(10.0 ** e), f"discrepancy λ={10.0 ** e:.3g}"
     pp = interpolate.PPoly.from_spline(spl)
     pp.c[-1] += mu
