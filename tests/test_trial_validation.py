@@ -71,7 +71,7 @@ def test_smoothing_spline_keeps_a_quantised_movement():
     assert np.allclose(flat.length_spline(tt), l0, rtol=0, atol=1e-12)
 
 
-def test_smoothing_spline_where_gcv_flattens_the_movement():
+def test_smoothing_spline_where_gcv_flattens_the_movement(monkeypatch):
     """Virtual animal 7's 0.25-mm, 4-Hz eccentric sinusoid as recorded (12-bit lengths): GCV
     alone chooses a λ that all but flattens the movement; the spline then takes λ by the
     discrepancy principle and keeps the movement and its velocity."""
@@ -86,15 +86,33 @@ def test_smoothing_spline_where_gcv_flattens_the_movement():
     gcv = interpolate.make_smoothing_spline(tt, rec - rec.mean())
     sigma = noise_level(rec)
     assert sigma == pytest.approx(4e-3 / 4096 / np.sqrt(12), rel=1e-6)     # quantisation
-    assert np.sqrt(np.mean((gcv(tt) - (rec - rec.mean())) ** 2)) > 100 * sigma
-    tr = hc.Trial(t=tt, l_mtc=rec, name="animal 7 ecc", smooth_length=True)
-    assert tr.length_interpolation.startswith("discrepancy")
-    s = tr.length_spline
-    assert np.sqrt(np.mean((s(tt) - rec) ** 2)) == pytest.approx(sigma, rel=1e-2)
-    assert np.max(np.abs(s(tt) - exact.l_mtc)) < 5e-6
-    v = exact.length_spline(tt, 1)
-    inner = slice(50, -50)
-    assert np.sqrt(np.mean((s(tt, 1) - v)[inner] ** 2)) < 0.03 * np.max(np.abs(v))
+    # (scipy 1.x's GCV flattens this one: 625 noise levels; should a later scipy not, the
+    # movement must be kept all the same, and the forced case below tests the fallback)
+    flattened = np.sqrt(np.mean((gcv(tt) - (rec - rec.mean())) ** 2)) > 100 * sigma
+
+    def check(tr, discrepancy=True):
+        assert tr.length_interpolation.startswith("discrepancy") == discrepancy
+        s = tr.length_spline
+        if discrepancy:
+            assert np.sqrt(np.mean((s(tt) - rec) ** 2)) == pytest.approx(sigma, rel=1e-2)
+        assert np.max(np.abs(s(tt) - exact.l_mtc)) < 5e-6
+        v = exact.length_spline(tt, 1)
+        inner = slice(50, -50)
+        assert np.sqrt(np.mean((s(tt, 1) - v)[inner] ** 2)) < 0.03 * np.max(np.abs(v))
+
+    check(hc.Trial(t=tt, l_mtc=rec, name="animal 7 ecc", smooth_length=True), flattened)
+    # the fallback, whatever scipy's GCV does: a GCV that returns a near-straight line
+    real, gcv_calls = interpolate.make_smoothing_spline, []
+
+    def line_for_gcv(x, y, lam=None):
+        if lam is None:
+            gcv_calls.append(1)
+        return real(x, y, lam=1e3 if lam is None else lam)
+
+    monkeypatch.setattr(interpolate, "make_smoothing_spline", line_for_gcv)
+    check(hc.Trial(t=tt, l_mtc=rec, name="forced", smooth_length=True))
+    monkeypatch.undo()
+    assert gcv_calls == [1]
     # where GCV keeps the movement (animal 1's same trial) it is kept, as before
     P1 = vl.published(1)
     ex1 = vl._protocol_trial(P1, 1, "sin_0.25mm_4Hz_ecc", 2000.0)
