@@ -23,6 +23,7 @@ same problems in the same words.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -35,6 +36,16 @@ import numpy as np
 
 from .errors import UserError
 from .trial import KINDS, L_MAX, L_MIN, Trial
+
+
+def file_sha256(path) -> str:
+    """The SHA-256 of a file's bytes (hex): what provenance records of the data a result
+    was made from, and what decides whether a stored result still applies."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 FORMAT_NAME = "huxley_casadi recording"
 #: version of the layout written by this module; files of a newer version are refused

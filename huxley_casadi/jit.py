@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -75,7 +76,7 @@ def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
     on; :func:`source_hash` covers this package's code. The library itself is still found
     by the hash of its generated code, so a stale record costs a compile, never a wrong
     function. Each function is built while the previous ones compile. ``progress(message)``
-    is told of each compile. Returns the names of the functions compiled here (not those
+    is told of each compile, and of the time they took. Returns the names of the functions compiled here (not those
     found in the cache or compiled meanwhile by another process)."""
     cc = compiler()
     if cc is None or os.environ.get("HUXLEY_CASADI_NO_JIT"):
@@ -87,6 +88,7 @@ def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
         r = rec_dir / _digest(key, flags)
         return r.exists() and (cache_dir() / r.read_text().strip()).exists()
 
+    t0 = time.perf_counter()
     budget = _MemoryBudget(_available_memory())
     jobs = max(1, jobs or os.cpu_count() or 1)
     compiled_now = []
@@ -117,6 +119,8 @@ def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
             futures.append(pool.submit(run, job))
         for f in futures:
             f.result()                              # a failed compile is raised here
+    if compiled_now and progress:
+        progress(f"compiled {len(compiled_now)} function(s) in {time.perf_counter() - t0:.0f} s")
     return compiled_now
 
 

@@ -47,6 +47,8 @@ MAX_DRIFT = 0.2
 #: the next stepper tier (more iterations) is tried
 DIVERGED = 1e-5
 MAX_PASSES = 8
+#: the fast stepper's fixed Newton and chord iterations per step (docs/numerics.md)
+NEWTON_ITERATIONS, CHORD_ITERATIONS = 2, 1
 MAX_SUBSTEPS = 512
 
 
@@ -90,7 +92,8 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
 
 @lru_cache(maxsize=16)
 def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
-             outputs: str = "all", iterations: int = 2, chord: int = 1) -> RadauStepper:
+             outputs: str = "all", iterations: int = NEWTON_ITERATIONS,
+             chord: int = CHORD_ITERATIONS) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
     return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs,
                         iterations=iterations, chord=chord)
@@ -123,7 +126,8 @@ def step_recipes(sens_groups=(), dxi: float = DEFAULT_DXI, *, x_lo: float = DEFA
 
     def stepper(outputs):
         # the arguments of Simulator._get_stepper / sens_stepper, so the same objects
-        return _stepper(n, dxi, x_lo, int(max_shift), "unrolled", outputs, 2, 1)
+        return _stepper(n, dxi, x_lo, int(max_shift), "unrolled", outputs, NEWTON_ITERATIONS,
+                        CHORD_ITERATIONS)
 
     # "label | what else the code depends on" (the label is what progress messages show)
     grid = f"{n}-point window, Δξ {dxi!r} h"
@@ -387,7 +391,8 @@ class Simulator:
                           f"the edge of the bond-length grid; widen x_lo/x_hi", RuntimeWarning,
                           stacklevel=3)
 
-    def _get_stepper(self, newton: str, iterations: int = 2, chord: int = 1) -> RadauStepper:
+    def _get_stepper(self, newton: str, iterations: int = NEWTON_ITERATIONS,
+                     chord: int = CHORD_ITERATIONS) -> RadauStepper:
         return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton,
                         "all", iterations, chord)
 

@@ -48,6 +48,7 @@ from typing import Sequence
 import numpy as np
 
 from .errors import SolverFailure, UserError
+from .io import file_sha256
 
 #: the reduced study of ``--quick``. One round: the static fit uses the literature prior
 #: of the dynamic parameters (problems.dynamic.PRIOR) and is not redone with the fitted
@@ -171,13 +172,6 @@ def quick_trials(trials: Sequence) -> list:
     return [tr for tr in trials if tr.kind == "metabolic" or tr.name in keep]
 
 
-def _sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
 
 def write_quick_data(data, out_path, animals) -> Path:
     """Write the quick study's recording: ``animals`` (ids) of ``data`` with
@@ -192,7 +186,7 @@ def write_quick_data(data, out_path, animals) -> Path:
     from .io import Animal, load_animals, read_provenance, write_animals
 
     out_path = Path(out_path)
-    src_sha = _sha256(data)
+    src_sha = file_sha256(data)
     ids = ",".join(map(str, animals))
     if out_path.exists():
         try:
@@ -361,7 +355,7 @@ def animal_task(spec: dict) -> dict:
             result["wall_time"] = time.perf_counter() - t0
             return result
         ident = _json(ident_path)
-        ident_sha, data_sha = _sha256(ident_path), _sha256(spec["data"])
+        ident_sha, data_sha = file_sha256(ident_path), file_sha256(spec["data"])
         animals = load_animals(spec["data"])
         a = next(v for kk, v in animals.items() if str(kk) == str(k))
         truth = None
@@ -581,9 +575,7 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
         # the animals' processes would compile them one after another (or wait for it)
         from problems.dynamic import compile_steps
 
-        t_c = time.perf_counter()
-        if compile_steps(max_rounds=o.max_rounds, progress=say):
-            say(f"compiled in {_hms(time.perf_counter() - t_c)}")
+        compile_steps(max_rounds=o.max_rounds, progress=say)
     t_tasks = time.perf_counter()
     n_done = [0]
 
@@ -664,11 +656,11 @@ def crossvalidate(data, out: Path, ids, o: StudyOptions, say) -> dict | None:
         if d is None or "parameters" not in d:
             continue
         fits[str(k)] = Parameters.from_dict(d["parameters"])
-        shas[str(k)] = _sha256(p)
+        shas[str(k)] = file_sha256(p)
     if len(fits) < 2:
         say(f"cross-validation skipped: {len(fits)} identified animal(s), it needs 2")
         return None
-    key = hashlib.sha256(json.dumps([str(data), _sha256(data), sorted(shas.items())]).encode()
+    key = hashlib.sha256(json.dumps([str(data), file_sha256(data), sorted(shas.items())]).encode()
                          ).hexdigest()
     cv_dir = out / CROSSVAL_DIR
     old = None if o.fresh else _json(cv_dir / "crossval.json")

@@ -175,7 +175,7 @@ class Trial:
             s[(times >= on) & (times < off)] = 1.0
         return s
 
-    @cached_property
+    @property
     def length_spline(self) -> interpolate.PPoly:
         """C² cubic interpolation of l_MTC(t) as a piecewise polynomial (knots at samples)."""
         return self._length_interpolation[0]

@@ -44,7 +44,7 @@ from huxley_casadi import energetics_report as report
 from huxley_casadi.commands import energetics as cmd
 from huxley_casadi.energetics import COSTS
 from huxley_casadi.errors import SolverFailure, UserError
-from huxley_casadi.io import load_animals, read_provenance
+from huxley_casadi.io import file_sha256, load_animals, read_provenance
 
 #: two-sided probability level of the statistical checks
 LEVEL = 0.99
@@ -252,7 +252,7 @@ def main(argv=None) -> int:
            f"{datetime.date.today().isoformat()} in {time.perf_counter() - t_start:.0f} s. "
            f"Rerun with\n\n```\npython scripts/acceptance_energetics.py "
            + shlex.join(sys.argv[1:] if argv is None else list(argv)) + "\n```\n",
-           f"Data: `{args.data}` (sha256 `{cmd._sha256(args.data)[:16]}…`), generator "
+           f"Data: `{args.data}` (sha256 `{file_sha256(args.data)[:16]}…`), generator "
            f"{prov.get('generator')} {prov.get('generator_version')}, package "
            f"{prov.get('package_version')}, seed {prov.get('seed')}, c1/c2 factor "
            f"{prov.get('c12_factor')} (truth c1, c2 = published × factor; c3 published), "

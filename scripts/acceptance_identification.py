@@ -67,16 +67,11 @@ def floor_key(data, dxi: float | None) -> str:
     """What the truth's RMSE_rel depends on: the data file's bytes, the grid and the model
     revision. ``acceptance.json`` keeps each animal's floor under this key, so a report of
     finished results does not simulate the truth again (minutes per animal on a fine grid)."""
-    import hashlib
-
     from huxley_casadi.grid import DEFAULT_DXI
+    from huxley_casadi.io import file_sha256
     from huxley_casadi.model import MODEL_REVISION
 
-    h = hashlib.sha1()
-    with open(data, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return f"{h.hexdigest()[:16]} dxi={dxi or DEFAULT_DXI:g} revision={MODEL_REVISION}"
+    return f"{file_sha256(data)[:16]} dxi={dxi or DEFAULT_DXI:g} revision={MODEL_REVISION}"
 
 
 def judge(d: dict, P, floor: float) -> dict:

@@ -20,7 +20,6 @@ Table 5 (``energetics_table5.csv``, ``energetics_conditions.csv``,
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
@@ -76,13 +75,6 @@ def register(subparsers) -> None:
     add_arguments(p)
     p.set_defaults(func=run)
 
-
-def _sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _find_animal(animals: dict, key, path):
@@ -147,7 +139,7 @@ def fit_animal(data, animal, *, params=None, truth=False, out=DEFAULT_OUT,
     from .. import __version__
     from .. import energetics_report as report
     from ..errors import UserError
-    from ..io import load_animals
+    from ..io import file_sha256, load_animals
     from problems import energetics as problem
 
     t_start = time.perf_counter()
@@ -168,9 +160,9 @@ def fit_animal(data, animal, *, params=None, truth=False, out=DEFAULT_OUT,
     res["parameters_source"] = "truth" if truth else str(params)
     res["provenance"].update(
         command="huxley-casadi energetics", argv=list(argv) if argv is not None else None,
-        data=str(data), data_sha256=_sha256(data), animal=str(a.id),
+        data=str(data), data_sha256=file_sha256(data), animal=str(a.id),
         parameters_source=res["parameters_source"],
-        parameters_sha256=None if truth else _sha256(params),
+        parameters_sha256=None if truth else file_sha256(params),
         noise_sd=noise_sd, package=__version__)
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)

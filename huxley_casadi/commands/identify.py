@@ -125,10 +125,8 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
             if progress:
                 print(f"[animal {a.id}] {msg}", file=stream or sys.stderr, flush=True)
 
-        t_c = time.perf_counter()
-        if dynamic_problem.compile_steps(free_F_max=free_F_max, max_rounds=max_rounds,
-                                         joint=joint, joint_dxi=joint_dxi, progress=say):
-            say(f"compiled in {time.perf_counter() - t_c:.0f} s")
+        dynamic_problem.compile_steps(free_F_max=free_F_max, max_rounds=max_rounds,
+                                      joint=joint, joint_dxi=joint_dxi, progress=say)
     res = dynamic_problem.identify_animal(
         a.trials, a.fibre_length_rest, animal=a.id, n_starts=starts,
         n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
