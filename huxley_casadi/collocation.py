@@ -56,8 +56,19 @@ from .model import HuxleyModel
 _C = (1.0 / 3.0, 1.0)
 _A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
 
-#: layout of the per-interval input (Trial.interval_inputs with dt in place of t_k)
+#: layout of the per-interval input (Trial.interval_inputs with dt in place of t_k); a
+#: step over several samples (``samples`` > 1) has after it the times of its inner samples
+#: as fractions τ of the step, l_MTC there, and dl_MTC/dt at the step's end
+#: (:func:`inner_sample_names`)
 U_NAMES = ("stim", "xb", "dt", "a0", "a1", "a2", "a3")
+
+
+def inner_sample_names(samples: int) -> tuple[str, ...]:
+    """Names of the extra input rows of a step over ``samples`` samples (none for 1)."""
+    if samples == 1:
+        return ()
+    return (tuple(f"tau{j}" for j in range(1, samples))
+            + tuple(f"l_mtc{j}" for j in range(1, samples)) + ("l_mtc_rate",))
 #: extra outputs of a step, after the model's (see HuxleyModel.OUTPUTS): how far the window
 #: lagged [h], the final Newton residual, the number of extra Newton iterations taken
 STEP_EXTRAS = ("lag", "newton_res", "newton_extra")
@@ -96,16 +107,25 @@ class RadauStepper:
         for (they are fixed in MODEL.md §9); other values use the robust variant.
     outputs : "all" (every model output) or "force" (force, residual, n_edge — cheaper, for
         fitting).
+    samples : force outputs only: a step spans up to this many sampling intervals; the
+        force at the samples inside it is read off a cubic Hermite interpolant of l̃_CE
+        (outputs ``force1`` … in the order of the τ inputs). See :meth:`_inner_forces`.
     """
 
     def __init__(self, model: HuxleyModel, max_shift: int = 63, *, newton: str = "unrolled",
                  iterations: int = 2, chord: int = 1, extra: int = 24, band: float = 0.3,
                  sigma: float = 0.05, x_split: float = 0.8, outputs: str = "all",
-                 abstol: float = 1e-12, max_iter: int = 30):
+                 abstol: float = 1e-12, max_iter: int = 30, samples: int = 1):
         if newton not in ("unrolled", "rootfinder"):
             raise ValueError(f"newton {newton!r}: expected 'unrolled' or 'rootfinder'")
         if outputs not in ("all", "force"):
             raise ValueError(f"outputs {outputs!r}: expected 'all' or 'force'")
+        if int(samples) != samples or samples < 1:
+            raise ValueError(f"samples {samples!r}: expected a whole number ≥ 1")
+        if samples > 1 and outputs != "force":
+            raise ValueError("steps over several samples give the force outputs only "
+                             "(outputs='force')")
+        self.samples = int(samples)
         self.model = model
         self.N = model.N
         self.max_shift = int(max_shift)
@@ -129,7 +149,12 @@ class RadauStepper:
     @property
     def output_names(self) -> tuple[str, ...]:
         base = HuxleyModel.OUTPUTS if self.outputs == "all" else self.OUTPUT_NAMES_FORCE
-        return tuple(base) + STEP_EXTRAS
+        inner = tuple(f"force{j}" for j in range(1, self.samples))
+        return tuple(base) + inner + STEP_EXTRAS
+
+    @property
+    def n_input(self) -> int:
+        return len(U_NAMES) + len(inner_sample_names(self.samples))
 
     @property
     def n_state(self) -> int:
@@ -268,7 +293,8 @@ class RadauStepper:
         Z0 = z + zdot * ca.vertcat(*[ci * dt for ci in _C])
         decay = [ca.exp(-P["g2"] * ci * dt) for ci in _C]
         As = [(A0 * d, A1 * d) for d in decay]
-        return dict(n=n, c=c, gam=gam, qs=qs, lm=lm, dt=dt, Z0=Z0, k=k, A=As, z=z)
+        return dict(n=n, c=c, gam=gam, qs=qs, lm=lm, dt=dt, Z0=Z0, k=k, A=As, z=z,
+                    zdot=zdot, inner=U[len(U_NAMES):])
 
     def _post(self, Z, pre):
         """State after the step and outputs at its end, for stage lengths Z (SX)."""
@@ -287,8 +313,11 @@ class RadauStepper:
         lag = ca.fmax(ca.fabs(k * Z[0] * P["l_ce_opt"] - c - mdl.grid.x_lo),
                       ca.fabs(k * l_ce - c - mdl.grid.x_lo))
         A0e, A1e = pre["A"][1]
-        X_new = ca.vertcat(n_new, pre["gam"][1], z_new, c, A0e, A1e,
-                           (z_new - pre["z"]) / pre["dt"])
+        if self.samples == 1:
+            zdot = (z_new - pre["z"]) / pre["dt"]        # the step's mean rate: the predictor's
+        else:
+            zdot = self._end_rate(z_new, n_new, fg2, pre)  # exact: the interpolant's too
+        X_new = ca.vertcat(n_new, pre["gam"][1], z_new, c, A0e, A1e, zdot)
         if self.outputs == "all":
             w = self._split_weight(x2, P["sigma"], P["x_split"])
             out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, fg=fg2, w=w,
@@ -298,13 +327,69 @@ class RadauStepper:
             y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS])
         else:
             f_see = elements.see_force(lm[1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
-            y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_new[-1]))
+            y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_new[-1]),
+                           *self._inner_forces(Z, pre, zdot))
         return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res))), res
+
+    def _inner_forces(self, Z, pre, zdot_end) -> list:
+        """F_SEE at the samples inside a step over several samples (SX).
+
+        l̃_CE there is the cubic Hermite interpolant of the step's ends: l̃_CE and its rate
+        at the start (carried from the previous step) and at the end (:meth:`_end_rate`).
+        l̃_CE at the ends is the method's superconvergent value; the quadratic through it
+        and the stage values (Radau IIA's own continuous extension, stage order 2) was
+        about twice as far off in the force at the inner samples (docs/numerics.md). l_MTC
+        there is an input (the spline's value). The force balance holds at the step's
+        ends, not at these samples: a multi-sample step is for fitting, where the force is
+        what counts; ``simulate`` keeps one step per sample."""
+        if self.samples == 1:
+            return []
+        P = self.model.P
+        extra = pre["inner"]
+        s = self.samples - 1
+        taus, lms = ca.vertsplit(extra[:s]), ca.vertsplit(extra[s:2 * s])
+        z0, z1, dt = pre["z"], Z[1], pre["dt"]
+        v0, v1 = pre["zdot"] * dt, zdot_end * dt
+        out = []
+        for tau, lm in zip(taus, lms):
+            t2, t3 = tau * tau, tau * tau * tau
+            z = ((2 * t3 - 3 * t2 + 1) * z0 + (t3 - 2 * t2 + tau) * v0
+                 + (3 * t2 - 2 * t3) * z1 + (t3 - t2) * v1)
+            out.append(elements.see_force(lm - z * P["l_ce_opt"], P["F_max"],
+                                          P["l_see_slack"], P["eps_see"]))
+        return out
+
+    def _end_rate(self, z, n, fg, pre):
+        """dl̃_CE/dt at the step's end from the DAE itself (SX): differentiating the force
+        balance G(n, l̃_CE, l_MTC, reservoir) = 0 in time gives
+        dl̃_CE/dt = −(G_n·dn/dt + G_lMTC·dl_MTC/dt + G_mom·dmom/dt) / G_l̃CE, with dn/dt from
+        Eqn 7 at the end's rates ``fg`` and the reservoir moment decaying at g2."""
+        mdl = self.model
+        P = mdl.P
+        k, c = pre["k"], pre["c"]
+        ns, zs, lms, moms = (ca.SX.sym("n", self.N), ca.SX.sym("z"), ca.SX.sym("lm"),
+                             ca.SX.sym("mom"))
+        cs = ca.SX.sym("c")
+        l_ce = zs * P["l_ce_opt"]
+        x = ca.DM(mdl.grid.offsets) + k * l_ce - cs
+        G = mdl.force_balance(ns, l_ce, lms, x, moms, mdl.rates_at(x, self._normals(x, P["sigma"])))
+        partials = ca.Function("balance_partials", [ns, zs, lms, moms, cs, mdl.p],
+                               [ca.jacobian(G, zs), ca.jacobian(G, ns), ca.jacobian(G, lms),
+                                ca.jacobian(G, moms)])
+        A0e, A1e = pre["A"][1]
+        mom = A1e + k * z * P["l_ce_opt"] * A0e
+        G_z, G_n, G_lm, G_mom = partials(n, z, pre["lm"][1], mom, c, mdl.p)
+        f, g = fg
+        fiso = elements.f_isom(z * P["l_ce_opt"], P["l_ce_opt"], P["width"])
+        ndot = pre["qs"][1] * fiso * f - (f + g) * n                      # Eqn 7
+        lm_rate = pre["inner"][-1]
+        return -(ca.mtimes(G_n, ndot) + G_lm * lm_rate - G_mom * P["g2"] * A1e
+                 - G_mom * P["g2"] * k * z * P["l_ce_opt"] * A0e) / G_z
 
     def _symbols(self):
         mdl = self.model
         X = ca.SX.sym("X", self.n_state)
-        U = ca.SX.sym("U", len(U_NAMES))
+        U = ca.SX.sym("U", self.n_input)
         pre = self._pre(X, U)
         Zs = ca.SX.sym("Zs", 2)
         res_s = self._stages(Zs, pre["n"], pre["qs"], pre["lm"], pre["c"], pre["dt"],
@@ -446,7 +531,9 @@ class RadauStepper:
         for j, i in enumerate(idx):
             Dp[i, j] = 1.0
         X_new, y, res = self._post_res(Zs, pre)
-        out_all = ca.vertcat(res, X_new, y[0])
+        # the forces whose sensitivities are wanted: at the step's end, then inside it
+        forces = ca.vertcat(y[0], y[3:3 + self.samples - 1])
+        out_all = ca.vertcat(res, X_new, forces)
         V = ca.vertcat(Zs, X, p)
         fuse = self.N <= SENS_FUSE_POINTS
         if fuse:
@@ -456,7 +543,8 @@ class RadauStepper:
             T = ca.jtimes(out_all, V, seeds)
             dX_new, dforce = self._implicit_chain(T[:, :2], T[:, 2:], nx)
             body = ca.Function("sens_body", [Zs, X, S, U, p],
-                               [X_new, ca.vec(dX_new), y, dforce.T], {"cse": True})
+                               [X_new, ca.vec(dX_new), y, self._dforce_out(dforce)],
+                               {"cse": True})
         else:
             # one SX function for the nominal post-step and the two directions along Z,
             # and one per group of at most SENS_DIRECTIONS directions along [S; dp/dθ],
@@ -478,7 +566,7 @@ class RadauStepper:
                 T_P.append(part(Zm, Xm, Sm[:, cols], Um, pm))
             dX_new, dforce = self._implicit_chain(T_Z, ca.horzcat(*T_P), nx)
             body = ca.Function("sens_body", [Zm, Xm, Sm, Um, pm],
-                               [Xn, ca.vec(dX_new), yn, dforce.T])
+                               [Xn, ca.vec(dX_new), yn, self._dforce_out(dforce)])
         nres = self.output_names.index("newton_res")
         (Xn, dXn, yn, dF, taken), (Xm, Sm, Um, pm) = self._adaptive(
             "radau_sens", [X, S, U, p], body, (2, nres), X, U, p, pre, Zs, res_s, fuse=fuse)
@@ -487,6 +575,11 @@ class RadauStepper:
         out = f(XSm[:nx], ca.reshape(XSm[nx:], nx, nth), Um, pm)
         return ca.Function("radau_sens_step", [XSm, Um, pm], list(out),
                            ["XS", "U", "p"], ["XSf", "y"])
+
+    def _dforce_out(self, dforce):
+        """The rows d force/dθ of the step's output: (nθ) at the step's end, then one
+        such block per inner sample (one step per sample keeps the original expression)."""
+        return dforce.T if self.samples == 1 else ca.vec(dforce.T)
 
     @staticmethod
     def _implicit_chain(T_Z, T_P, nx: int):

@@ -266,6 +266,9 @@ class LeastSquaresProblem:
     dxi : spacing of the bond-length grid [h] the trials are simulated on (default
         :data:`~huxley_casadi.grid.DEFAULT_DXI`; the joint fit's last pass uses half of it,
         see problems/joint.py).
+    samples_per_step : the collocation sensitivity passes step over up to this many
+        samples where the motion is slow (``Simulator``'s option of that name; 1: one
+        step per sample).
     """
 
     label: str
@@ -280,11 +283,15 @@ class LeastSquaresProblem:
     fd_fallback: bool = True
     sens_groups: tuple[tuple[str, ...], ...] = ()
     dxi: float = DEFAULT_DXI
+    samples_per_step: int = 1
 
     def __post_init__(self):
         if not (np.isfinite(self.dxi) and self.dxi > 0):
             raise ValueError(f"{self.label}: dxi = {self.dxi!r}: expected a positive grid "
                              "spacing in units of h")
+        if int(self.samples_per_step) != self.samples_per_step or self.samples_per_step < 1:
+            raise ValueError(f"{self.label}: samples_per_step = {self.samples_per_step!r}: "
+                             "expected a whole number ≥ 1")
         if self.sens_groups and tuple(n for g in self.sens_groups for n in g) != tuple(self.sens_names):
             raise ValueError(f"{self.label}: sens_groups {self.sens_groups} do not make up "
                              f"sens_names {self.sens_names}")
@@ -333,6 +340,8 @@ class LeastSquaresProblem:
             h.update(json.dumps(self.sens_groups).encode())
         if self.dxi != DEFAULT_DXI:   # (likewise)
             h.update(f"dxi {self.dxi!r}".encode())
+        if self.samples_per_step != 1:   # (likewise)
+            h.update(f"samples per step {int(self.samples_per_step)}".encode())
         return h.hexdigest()[:20]
 
     @property
@@ -363,13 +372,16 @@ def _trial_key(tr: Trial, method: str) -> tuple:
 
 
 def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None,
-              dxi: float = DEFAULT_DXI) -> Simulator:
+              dxi: float = DEFAULT_DXI, samples_per_step: int = 1) -> Simulator:
     """The process's :class:`Simulator` of ``tr`` on the grid of spacing ``dxi`` (built on
     first use, then re-used)."""
     key = _trial_key(tr, method) + (pulse_width, float(dxi))
+    if samples_per_step != 1:
+        key += (int(samples_per_step),)
     sim = _SIMULATORS.get(key)
     if sim is None:
-        sim = _SIMULATORS[key] = Simulator(tr, method, pulse_width=pulse_width, dxi=dxi)
+        sim = _SIMULATORS[key] = Simulator(tr, method, pulse_width=pulse_width, dxi=dxi,
+                                           samples_per_step=samples_per_step)
     return sim
 
 
@@ -404,12 +416,19 @@ class Evaluator:
     simulations' worth); ``ev(z, jacobian=False)`` the residual alone (plain simulations),
     which is what IPOPT's line search needs at trial points it may reject. ``stats``
     counts both kinds of evaluation, their wall time and the time inside the simulators.
+
+    With ``problem.samples_per_step`` > 1 every evaluation is the full one: the forces of
+    plain simulations (one step per sample) would differ from those of the multi-sample
+    sensitivity passes by up to ``simulation.MERGE_FORCE_TOL``, and IPOPT's line search
+    would compare costs of two discretisations. (Nearly every trial point is accepted in
+    these fits, so its full evaluation is then re-used for the gradient.)
     """
 
     def __init__(self, problem: LeastSquaresProblem):
         self.problem = problem
         pw = problem.base.pulse_width
-        self.sims = [simulator(tr, problem.method, pw, problem.dxi) for tr in problem.trials]
+        self.sims = [simulator(tr, problem.method, pw, problem.dxi, problem.samples_per_step)
+                     for tr in problem.trials]
         sn = problem.sens_names
         n = problem.space.size
         # T[k, j] = ∂θ_{sens k}/∂θ_{free j} before the diagonal z-scaling
@@ -438,6 +457,7 @@ class Evaluator:
         if self.interrupted:
             return Evaluation(z=np.asarray(z, dtype=float).ravel(), ok=False, message="interrupted")
         z = np.asarray(z, dtype=float).ravel()
+        jacobian = jacobian or self.problem.samples_per_step > 1     # (see the docstring)
         for memo in (self._full, None if jacobian else self._value):
             if memo is not None and np.array_equal(z, memo.z):
                 return memo
@@ -508,7 +528,10 @@ class Evaluator:
         return F0, np.column_stack(cols)
 
     def cost(self, z) -> float:
-        """½‖r‖² from plain simulations (no sensitivities; for finite-difference checks)."""
+        """½‖r‖² from plain simulations (no sensitivities; for finite-difference checks) —
+        or, with ``samples_per_step`` > 1, of the discretisation the gradient is of."""
+        if self.problem.samples_per_step > 1:
+            return self(z).cost
         P = self.problem.params(z)
         r = np.concatenate([self.problem.residual.trial_residual(i, sim.run(P).force)
                             for i, sim in enumerate(self.sims)])
@@ -866,7 +889,8 @@ def warm_up(problem: LeastSquaresProblem) -> float:
     the time taken [s]."""
     t0 = time.perf_counter()
     tr = min(problem.trials, key=lambda t: t.t.size)
-    sim = simulator(tr, problem.method, problem.base.pulse_width, problem.dxi)
+    sim = simulator(tr, problem.method, problem.base.pulse_width, problem.dxi,
+                    problem.samples_per_step)
     P = problem.params(np.clip(problem.space.to_z(
         {n: getattr(problem.base, n) for n in problem.space.names}),
         problem.space.z_lower, problem.space.z_upper))

@@ -50,6 +50,10 @@ MAX_PASSES = 8
 #: the fast stepper's fixed Newton and chord iterations per step (docs/numerics.md)
 NEWTON_ITERATIONS, CHORD_ITERATIONS = 2, 1
 MAX_SUBSTEPS = 512
+#: a step over several samples is kept only where its force (at its end and inside) is
+#: within this (× F_max) of the one-step-per-sample run with the same parameters; else it
+#: is split (checked after every such run; docs/numerics.md)
+MERGE_FORCE_TOL = 2e-4
 
 
 class SimulationError(SolverFailure):
@@ -93,10 +97,10 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
 @lru_cache(maxsize=16)
 def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
              outputs: str = "all", iterations: int = NEWTON_ITERATIONS,
-             chord: int = CHORD_ITERATIONS) -> RadauStepper:
+             chord: int = CHORD_ITERATIONS, samples: int = 1) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
     return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs,
-                        iterations=iterations, chord=chord)
+                        iterations=iterations, chord=chord, samples=samples)
 
 
 @lru_cache(maxsize=32)
@@ -116,25 +120,31 @@ def _compiled_sens_step(stepper: RadauStepper, theta: tuple, jit: bool) -> ca.Fu
 
 
 def step_recipes(sens_groups=(), dxi: float = DEFAULT_DXI, *, x_lo: float = DEFAULT_X_LO,
-                 x_hi: float = DEFAULT_X_HI, max_shift: int = 63) -> list:
+                 x_hi: float = DEFAULT_X_HI, max_shift: int = 63,
+                 samples_per_step: int = 1) -> list:
     """The compile recipes (:func:`jit.compile_many`) of the collocation steps that a
-    :class:`Simulator` with default options loads on this grid: the step, and for each
-    tuple of parameter names in ``sens_groups`` the sensitivity step with respect to them.
-    Sensitivity steps come first (they take the compiler longest)."""
+    :class:`Simulator` with default options (and ``samples_per_step``) loads on this grid:
+    the step, and for each tuple of parameter names in ``sens_groups`` the sensitivity
+    step with respect to them. Sensitivity steps come first (they take the compiler
+    longest)."""
     dxi, x_lo = float(dxi), float(x_lo)
     n = BondGrid(dxi, x_lo, float(x_hi)).n_points
 
-    def stepper(outputs):
+    def stepper(outputs, samples=1):
         # the arguments of Simulator._get_stepper / sens_stepper, so the same objects
         return _stepper(n, dxi, x_lo, int(max_shift), "unrolled", outputs, NEWTON_ITERATIONS,
-                        CHORD_ITERATIONS)
+                        CHORD_ITERATIONS, samples)
 
     # "label | what else the code depends on" (the label is what progress messages show)
     grid = f"{n}-point window, Δξ {dxi!r} h"
+    if samples_per_step > 1:
+        grid += f", {int(samples_per_step)} samples per step"
     more = f" | x_lo {x_lo!r}, max_shift {int(max_shift)}, sources {source_hash()}"
     recipes = [(f"radau_sens_step d/d({', '.join(g)}), {grid}{more}",
-                lambda g=tuple(g): _sens_step(stepper("force"), g)) for g in sens_groups]
-    return recipes + [(f"radau_step, {grid}{more}", lambda: stepper("all").step)]
+                lambda g=tuple(g): _sens_step(stepper("force", int(samples_per_step)), g))
+               for g in sens_groups]
+    return recipes + [(f"radau_step, {grid.split(', ')[0]}, {grid.split(', ')[1]}{more}",
+                       lambda: stepper("all").step)]
 
 
 def precompile(sens_groups=(), dxi: float = DEFAULT_DXI, *, jobs: int | None = None,
@@ -261,6 +271,12 @@ class Simulator:
     newton : collocation: "unrolled" (fast, pruned; falls back to "rootfinder" for a run
         whose Newton residual or window lag is out of bounds) or "rootfinder" (robust).
     jit : collocation: compile the step with the C compiler (cached on disk, see jit.py).
+    samples_per_step : collocation sensitivities (fitting): a step may span up to this
+        many sampling intervals where the material points move little (at most
+        :data:`MAX_DRIFT` over the step) and no stimulus edge lies inside; the force at the
+        samples inside comes from the step's collocation polynomial. ``run`` (every
+        output, the force balance solved at every sample) always steps once per sample.
+        See docs/numerics.md, "Steps over several samples".
     idas_options : extra options for CasADi's IDAS.
     params_for_grid : IDAS only: the parameters whose CE excursion the fixed grid covers
         (default: those of the first run).
@@ -270,7 +286,7 @@ class Simulator:
                  x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 63,
                  idas_options: dict | None = None, pulse_width: float | None = None,
                  params_for_grid: Parameters | None = None, newton: str = "unrolled",
-                 jit: bool = True):
+                 jit: bool = True, samples_per_step: int = 1):
         if method not in METHODS:
             raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
         if not isinstance(trial, Trial):
@@ -282,6 +298,12 @@ class Simulator:
         self.max_shift = int(max_shift)
         self.newton = newton
         self.jit = bool(jit)
+        if int(samples_per_step) != samples_per_step or samples_per_step < 1:
+            raise ValueError(f"samples_per_step {samples_per_step!r}: expected a whole "
+                             "number ≥ 1")
+        self.samples_per_step = int(samples_per_step)
+        self._merge = None         # the multi-sample steps of the sensitivity pass
+        self._cuts = None          # base points where such a step has had to end
         self.idas_options = dict(idas_options or {})
         self.pulse_width = pulse_width if pulse_width is not None else Parameters().pulse_width
         self.base_grid, self.base_index = trial.time_grid(self.pulse_width)
@@ -401,7 +423,8 @@ class Simulator:
         """The stepper of the collocation sensitivity passes: force outputs only (the
         energetics outputs are neither needed nor differentiated)."""
         return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
-                        "force", self.stepper.iterations, self.stepper.chord)
+                        "force", self.stepper.iterations, self.stepper.chord,
+                        self.samples_per_step)
 
     def _tiers(self):
         """Steppers tried in turn: fast (2 Newton + 1 chord iteration, and extra Newton
@@ -596,33 +619,200 @@ class Simulator:
         sensitivity pass alone usually suffices."""
         z0, g0 = self.initial_state(params)
         p = params.to_vector()
-        if not self._settled:
+        merged = self.samples_per_step > 1
+        # (multi-sample steps are grouped from, and checked against, such a run)
+        if not self._settled or (merged and self._merge is None):
             self._nominal_for_sensitivities(params, z0, g0, p)
-        for attempt in range(2):
+        renominal = done = False
+        drift = np.zeros(1)
+        for attempt in range(MAX_PASSES + 2 if merged else 2):
             stepper = self.sens_stepper
             X0 = stepper.initial_state(z0, g0, params)
             S0 = self._initial_sensitivity(params, z0, names)
+            if merged and self._merge is None:
+                self._set_merge()
+            U = self._merge["U"] if merged else self.Ustep
             Y, z_end = _run_chunked(lambda n: _sens_trajectory(stepper, names, n, self.jit),
-                                    np.concatenate([X0, S0.ravel(order="F")]), self.Ustep, p,
+                                    np.concatenate([X0, S0.ravel(order="F")]), U, p,
                                     self.model.N + 1)
             onames = stepper.output_names
             nres = Y[onames.index("newton_res")]
             lag = Y[onames.index("lag")]
             ok = np.all(nres <= RESIDUAL_TOL) and np.all(lag <= stepper.band)
+            if merged:
+                drift = np.abs(np.diff(np.concatenate([[z0], z_end]))) * params.s_opt / (2 * params.h)
+                bad = ~(nres <= RESIDUAL_TOL) | ~(lag <= stepper.band) | ~(drift <= MAX_DRIFT)
+                if not bad.any():
+                    # converged; now the accuracy against one step per sample, once per
+                    # such run: split the steps that are off, or accept
+                    if not self._split_steps(self._off_reference(Y, params, p)):
+                        self._reference = None
+                        done = True
+                        break
+                    self._set_merge()
+                    continue
+                if self._split_steps(bad):     # multi-sample steps failed: one per sample there
+                    self._set_merge()
+                    continue
+                if renominal:
+                    break
+                # single-sample steps failed: the grid itself needs refining for these values
+                self._nominal_for_sensitivities(params, z0, g0, p)
+                self._set_merge()
+                renominal = True
+                continue
             if ok and self._refinement(z_end, Y, z0, stepper, params) is None:
+                done = True
                 break
             if attempt == 0:
                 self._nominal_for_sensitivities(params, z0, g0, p)
-        else:
+        if not done:
+            more = f", drift {np.nanmax(drift):.3g} h" if merged else ""
             raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities: Newton "
                                   f"residual {np.nanmax(nres):.3g} or window lag "
-                                  f"{np.nanmax(lag):.3g} h out of bounds")
+                                  f"{np.nanmax(lag):.3g} h{more} out of bounds")
+        if merged:
+            return self._merged_outputs(Y, len(onames), params, z0, g0, X0, S0)
         force = np.concatenate([[self._force0(params, z0, g0, X0)], Y[0]])
         dforce = np.vstack([self._dforce0(params, z0, S0), Y[len(onames):].T])
         return force[self.sample_index], dforce[self.sample_index]
 
+    # -- steps over several samples (sensitivity passes) ----------------------------------
+    def _set_merge(self):
+        """Group the base intervals into steps of up to ``samples_per_step`` intervals.
+
+        A step may span several intervals only where each of them is integrated in one
+        step (no substeps), no stimulus edge lies between them, and the material points
+        moved at most :data:`MAX_DRIFT` over all of them in the last one-step-per-sample
+        run (``self._drift``). A point where a step once had to end stays an end (the
+        discretisation only refines, as the substeps do)."""
+        k = self.samples_per_step
+        g, B = self.base_grid, self.base_grid.size - 1
+        drift = self._drift
+        Ub = self.trial.interval_inputs(g, self.pulse_width)
+        is_sample = np.zeros(B + 1, dtype=bool)
+        is_sample[self.base_index] = True
+        joinable = np.zeros(B + 1, dtype=bool)      # may base point b lie inside a step?
+        joinable[1:B] = (is_sample[1:B] & (Ub[0, 1:] == Ub[0, :-1]) & (Ub[1, 1:] == Ub[1, :-1])
+                         & (self.substeps[1:] == 1) & (self.substeps[:-1] == 1))
+        # the first step alone: the rate of l̃_CE it ends with is exact (the state's initial
+        # rate is 0), and the steps' interpolants use it
+        joinable[1] = False
+        if self._cuts is not None:
+            joinable &= ~self._cuts
+        starts, count, acc = [0], 1, drift[0]
+        for b in range(1, B):
+            if joinable[b] and count < k and acc + drift[b] <= MAX_DRIFT:
+                count, acc = count + 1, acc + drift[b]
+            else:
+                starts.append(b)
+                count, acc = 1, drift[b]
+        cuts = np.zeros(B + 1, dtype=bool)
+        cuts[starts] = True
+        self._cuts = cuts if self._cuts is None else (self._cuts | cuts)
+        starts = np.flatnonzero(self._cuts[:B])
+        ends = np.append(starts[1:], B)
+        # the steps: a group of base intervals, or the substeps of one refined interval
+        t0s, t1s, inner = [], [], []      # inner: base points inside each step
+        end_base = []                     # base point at each step's end (−1: a substep's)
+        for a, b in zip(starts, ends):
+            m = int(self.substeps[a]) if b == a + 1 else 1
+            pts = np.linspace(g[a], g[b], m + 1)
+            for i in range(m):
+                t0s.append(pts[i]), t1s.append(pts[i + 1])
+                last = i == m - 1
+                inner.append(list(range(a + 1, b)) if last else [])
+                end_base.append(b if last else -1)
+        t0s, t1s = np.array(t0s), np.array(t1s)
+        dt = t1s - t0s
+        spl = self.trial.length_spline
+        # l_MTC on the step as the cubic through the spline at τ = 0, 1/3, 2/3, 1: exact at
+        # the collocation points (1/3, 1), which is all the stage equations use; within one
+        # spline piece it is that piece
+        tau = np.array([0.0, 1 / 3, 2 / 3, 1.0])
+        L = spl(t0s[:, None] + tau[None, :] * dt[:, None])
+        V = np.vander(tau, 4, increasing=True)                   # in τ
+        coef = np.linalg.solve(V, L.T)                           # 4 × n_steps, powers of τ
+        a = coef / dt[None, :] ** np.arange(4)[:, None]           # powers of t − t_k
+        stim = self.trial.stim_at(0.5 * (t0s + t1s), self.pulse_width)
+        xb = np.full_like(dt, 0.0 if self.trial.blebbistatin else 1.0)
+        s = k - 1
+        taus = np.ones((s, dt.size))
+        lms = np.tile(spl(t1s), (s, 1))
+        for j, pts in enumerate(inner):
+            for i, b in enumerate(pts):
+                taus[i, j] = (g[b] - t0s[j]) / dt[j]
+                lms[i, j] = spl(g[b])
+        U = np.vstack([stim, xb, dt, a, taus, lms, spl(t1s, 1)])
+        slot = np.full(B + 1, -1)        # for each base point: (step, row of its force)
+        step_of = np.full(B + 1, -1)
+        for j, b in enumerate(end_base):
+            if b >= 0:
+                step_of[b], slot[b] = j, 0
+            for i, bi in enumerate(inner[j]):
+                step_of[bi], slot[bi] = j, i + 1
+        self._merge = dict(U=U, step_of=step_of, slot=slot, n_steps=dt.size, inner=inner)
+
+    def _split_steps(self, bad: np.ndarray) -> bool:
+        """Make the samples inside the multi-sample steps flagged ``bad`` step ends for
+        good; False when no flagged step spans several samples."""
+        pts = [b for j in np.flatnonzero(bad) for b in self._merge["inner"][j]]
+        if not pts:
+            return False
+        self._cuts[pts] = True
+        return True
+
+    def _force_rows(self) -> np.ndarray:
+        """Rows of a multi-sample step's output with the force at its end, then inside."""
+        mg = self.sens_stepper.output_names
+        return np.array([mg.index("force")]
+                        + [mg.index(f"force{j}") for j in range(1, self.samples_per_step)])
+
+    def _off_reference(self, Y, params, p) -> np.ndarray:
+        """The steps whose force is farther than :data:`MERGE_FORCE_TOL` from the
+        one-step-per-sample run just made with the same parameters, and the few steps
+        before each (none flagged when there is no such run)."""
+        ref = getattr(self, "_reference", None)
+        bad = np.zeros(self._merge["n_steps"], dtype=bool)
+        if ref is None or not np.array_equal(ref[0], p):
+            return bad
+        step_of, slot = self._merge["step_of"], self._merge["slot"]
+        b = np.flatnonzero(step_of >= 0)
+        F = Y[self._force_rows()[slot[b]], step_of[b]]
+        off = np.abs(F - ref[1][b]) > MERGE_FORCE_TOL * params.F_max
+        # a step off may be so through the steps before it (the state it starts from)
+        for j in np.unique(step_of[b[off]]):
+            bad[max(0, j - 2 * self.samples_per_step): j + 1] = True
+        return bad
+
+    def _merged_outputs(self, Y, n_onames, params, z0, g0, X0, S0):
+        """Force and d force/dθ on the samples from the outputs of the multi-sample steps
+        (force rows: ``force``, then ``force1`` …; sensitivity rows: one block of nθ per
+        force, the step's end first)."""
+        rows = self._force_rows()
+        nth = len(self._theta_names)
+        step_of, slot = self._merge["step_of"], self._merge["slot"]
+        idx = self.base_index
+        force = np.empty(idx.size)
+        dforce = np.empty((idx.size, nth))
+        at0 = idx == 0
+        force[at0] = self._force0(params, z0, g0, X0)
+        dforce[at0] = self._dforce0(params, z0, S0)
+        j, sl = step_of[idx[~at0]], slot[idx[~at0]]
+        force[~at0] = Y[rows[sl], j]
+        blocks = n_onames + sl[:, None] * nth + np.arange(nth)[None, :]
+        dforce[~at0] = Y[blocks, j[:, None]]
+        return force, dforce
+
     def _nominal_for_sensitivities(self, params, z0, g0, p):
-        _, stats = self._run_collocation(params, z0, g0, p)
+        Y, stats = self._run_collocation(params, z0, g0, p)
+        if self.samples_per_step > 1:
+            # what the multi-sample steps are grouped by (the drift over every base
+            # interval) and checked against (the force at every base point)
+            starts = np.concatenate([[0], np.cumsum(self.substeps)])
+            z = Y[HuxleyModel.OUTPUTS.index("l_ce")] / params.l_ce_opt
+            self._drift = np.add.reduceat(np.abs(np.diff(z)), starts[:-1]) * params.s_opt / (2 * params.h)
+            self._reference = (p.copy(), Y[HuxleyModel.OUTPUTS.index("force"), starts])
         if stats["newton"] != "unrolled":
             raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
                                   f"the unrolled stepper; this run needed {stats['newton']} "

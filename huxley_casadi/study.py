@@ -98,6 +98,8 @@ class StudyOptions:
     fresh : redo every stage (checkpoints and results are overwritten).
     report_only : only (re)write the report from the results in ``out``.
     sim_method : integrator of the energetics simulations.
+    samples_per_step : the identification's stage-2 collocation steps span up to this
+        many samples (``identify --samples-per-step``; docs/numerics.md).
     """
 
     data: str | None = None
@@ -114,6 +116,7 @@ class StudyOptions:
     fresh: bool = False
     report_only: bool = False
     sim_method: str = "collocation"
+    samples_per_step: int = 1
 
     def resolved(self) -> "StudyOptions":
         """The options with the mode's defaults filled in, checked (:class:`UserError`)."""
@@ -127,6 +130,8 @@ class StudyOptions:
                 raise UserError(f"--{name.replace('_', '-')} {getattr(o, name)}: need at least 1")
         if o.max_iter is not None and o.max_iter < 1:
             raise UserError(f"--max-iter {o.max_iter}: need at least 1")
+        if o.samples_per_step < 1:
+            raise UserError(f"--samples-per-step {o.samples_per_step}: need at least 1")
         return o
 
 
@@ -273,7 +278,8 @@ def model_checks(animal, ident: dict, truth=None) -> dict:
 # ---------------------------------------------------------------------------------------
 def _ident_options(spec: dict) -> dict:
     return dict(starts=spec["starts"], static_starts=spec["static_starts"], seed=spec["seed"],
-                max_rounds=spec["max_rounds"], max_iter=spec["max_iter"])
+                max_rounds=spec["max_rounds"], max_iter=spec["max_iter"],
+                samples_per_step=spec.get("samples_per_step", 1))
 
 
 def _ident_done(path: Path, spec: dict) -> bool:
@@ -288,6 +294,8 @@ def _ident_done(path: Path, spec: dict) -> bool:
     if any(o.get(k) != v for k, v in want.items()):
         return False
     if d["provenance"].get("seeds", {}).get("static") != spec["seed"]:
+        return False
+    if o.get("samples_per_step", 1) != spec.get("samples_per_step", 1):
         return False
     ipopt = o.get("ipopt") or {}
     return ipopt.get("max_iter") == spec["max_iter"]
@@ -557,7 +565,8 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
     specs = [dict(data=str(work_data), animal=str(k), out=str(out), starts=o.starts,
                   static_starts=o.static_starts, seed=o.seed, max_rounds=o.max_rounds,
                   max_iter=o.max_iter, fresh=o.fresh, truth=has_truth,
-                  sim_method=o.sim_method, workers=1) for k in ids]
+                  sim_method=o.sim_method, workers=1,
+                  samples_per_step=o.samples_per_step) for k in ids]
     # one animal alone: its starts may use the workers instead
     if len(specs) == 1 and not o.scheduler:
         specs[0]["workers"] = o.workers
@@ -575,7 +584,8 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
         # the animals' processes would compile them one after another (or wait for it)
         from problems.dynamic import compile_steps
 
-        compile_steps(max_rounds=o.max_rounds, progress=say)
+        compile_steps(max_rounds=o.max_rounds, progress=say,
+                      samples_per_step=o.samples_per_step)
     t_tasks = time.perf_counter()
     n_done = [0]
 

@@ -104,10 +104,11 @@ def dynamic_trials(trials: Sequence[Trial], where: str = "") -> list[Trial]:
 
 def prepare(trials: Sequence[Trial], base: Parameters, *, animal="?", round_: int = 1,
             bounds: dict | None = None, ipopt: dict | None = None,
-            free_F_max: bool = False) -> LeastSquaresProblem:
+            free_F_max: bool = False, samples_per_step: int = 1) -> LeastSquaresProblem:
     """The dynamic problem of one animal: Eqn 14 over its sinusoid and force–frequency
     trials, normalised by ``base.F_max`` (the static estimate; a fixed weight, also when
-    ``free_F_max`` lets F_max vary within :data:`F_MAX_RANGE` × it)."""
+    ``free_F_max`` lets F_max vary within :data:`F_MAX_RANGE` × it). ``samples_per_step``:
+    see :class:`~huxley_casadi.identification.LeastSquaresProblem`."""
     dyn = dynamic_trials(trials, f"animal {animal}")
     residual = Eqn14Residual([tr.t for tr in dyn], [tr.force for tr in dyn], base.F_max)
     b = dict(bounds or DYNAMIC_BOUNDS)
@@ -118,7 +119,7 @@ def prepare(trials: Sequence[Trial], base: Parameters, *, animal="?", round_: in
     return LeastSquaresProblem(label=label, trials=dyn, residual=residual, base=base,
                                space=space,
                                sens_names=SENS_NAMES_F_MAX if free_F_max else SENS_NAMES,
-                               ipopt=dict(ipopt or {}))
+                               ipopt=dict(ipopt or {}), samples_per_step=samples_per_step)
 
 
 def starts(problem: LeastSquaresProblem, n: int, seed: int, previous: dict | None = None,
@@ -195,20 +196,27 @@ def _max_rel_change(a: dict, b: dict) -> float:
 
 def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool = False,
                   joint_dxi: float | None = JOINT_REFINED_DXI, jobs: int | None = None,
-                  progress=None) -> list[str]:
+                  progress=None, samples_per_step: int = 1) -> list[str]:
     """Compile side by side the collocation steps that :func:`identify_animal` with these
     options will load (``simulation.precompile``): the step and the sensitivity steps of
     stage 1, of stage 2 (with F_max free or not) and, with ``joint``, both groups of the
     joint fit on its refinement grid (first: they take gcc longest, ~10 min each).
+    ``samples_per_step`` > 1: stage 2's steps are those over several samples.
     Returns the names of the functions compiled (none when the cache holds them)."""
-    groups = [SENS_NAMES_F_MAX if free_F_max and max_rounds > 1 else SENS_NAMES,
-              static_problem.SENS_NAMES]
+    stage2 = [SENS_NAMES_F_MAX if free_F_max and max_rounds > 1 else SENS_NAMES]
     if max_rounds > 1:
-        groups.append(SENS_NAMES)       # later rounds' stage 2 and the joint fit
+        stage2.append(SENS_NAMES)       # later rounds' stage 2
+    per_sample = [static_problem.SENS_NAMES]        # stage 1 and the joint fit
+    if joint and max_rounds > 1:
+        per_sample.append(SENS_NAMES)
     recipes = []
     if joint and joint_dxi and max_rounds > 1:
         recipes += step_recipes((SENS_NAMES, static_problem.SENS_NAMES), joint_dxi)
-    recipes += step_recipes(groups, DEFAULT_DXI)
+    if samples_per_step > 1:           # (without its plain step: the one below)
+        recipes += step_recipes(stage2, DEFAULT_DXI, samples_per_step=samples_per_step)[:-1]
+    else:
+        per_sample = stage2 + per_sample
+    recipes += step_recipes(list(dict.fromkeys(map(tuple, per_sample))), DEFAULT_DXI)
     return compile_many(recipes, jobs=jobs, progress=progress)
 
 
@@ -219,7 +227,7 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                     static_rtol: float = 1e-3, prior: dict | None = None,
                     free_F_max: bool = True, joint: bool = False,
                     joint_dxi: float | None = JOINT_REFINED_DXI, ipopt: dict | None = None,
-                    progress: bool = False, stream=None) -> AnimalFit:
+                    progress: bool = False, stream=None, samples_per_step: int = 1) -> AnimalFit:
     """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
 
     Parameters
@@ -242,6 +250,9 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         ``max_rounds`` > 1).
     joint_dxi : grid spacing [h] of the joint fit's refinement pass, from the first pass's
         optimum (default ``DEFAULT_DXI / 2``; None or 0 skips it). See problems/joint.py.
+    samples_per_step : stage 2's sensitivity passes step over up to this many samples
+        where that keeps the force within ``simulation.MERGE_FORCE_TOL`` (stage 1 and the
+        joint fit step once per sample). See docs/numerics.md.
     """
     t0 = time.perf_counter()
     base = base or Parameters()
@@ -255,6 +266,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                 free_F_max=free_F_max, joint=joint, ipopt=ipopt or {})
     if joint_dxi is not None:      # (only then: results made without it keep their options)
         opts["joint_dxi"] = joint_dxi
+    if samples_per_step != 1:      # (likewise)
+        opts["samples_per_step"] = int(samples_per_step)
     rounds: list[dict] = []
     static_vals = None      # the static values the last stage 2 assumed
     sfit = dfit = None
@@ -280,7 +293,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         # stage 2 with those static values (F_max free in the first round, see above)
         free = free_F_max and dfit is None
         db = sfit.params
-        dp = prepare(trials, db, animal=animal, round_=k, ipopt=ipopt, free_F_max=free)
+        dp = prepare(trials, db, animal=animal, round_=k, ipopt=ipopt, free_F_max=free,
+                     samples_per_step=samples_per_step)
         z_d = starts(dp, n_starts, seed + 1, previous=None if dfit is None else dfit.values)
         dfit = fit(dp, z_d, **kw)
         fits.append(dfit)

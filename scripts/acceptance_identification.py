@@ -231,6 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--joint-dxi", type=float, default=None, metavar="DXI",
                     help="grid spacing [h] of the joint fit's second pass (identify "
                          "--joint-dxi; default: identify's; 0 skips it)")
+    ap.add_argument("--samples-per-step", type=int, default=1, metavar="K",
+                    help="identify --samples-per-step (stage 2's collocation steps over up "
+                         "to K samples; default: %(default)s)")
     ap.add_argument("--report-only", action="store_true",
                     help="judge the results already in --out (animal_K.json) without "
                          "identifying anything; an animal without a result is an error")
@@ -262,6 +265,8 @@ def main(argv=None) -> int:
             d = json.loads(path.read_text())
         else:
             extra = {} if args.joint_dxi is None else {"joint_dxi": args.joint_dxi}
+            if args.samples_per_step != 1:
+                extra["samples_per_step"] = args.samples_per_step
             d = identify(args.data, k, args.out, starts=args.starts, workers=args.workers,
                          seed=args.seed, joint=args.joint, progress=not args.quiet, **extra)
         timing[k] = 0.0 if args.report_only else time.perf_counter() - t0

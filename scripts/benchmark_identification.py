@@ -39,6 +39,10 @@ def main(argv=None) -> int:
     ap.add_argument("--evals", type=int, default=3, help="repetitions of the timed evaluations")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--quiet", action="store_true", help="no per-iteration progress")
+    ap.add_argument("--samples-per-step", type=int, default=1,
+                    help="collocation steps over up to this many samples in the sensitivity "
+                         "passes (LeastSquaresProblem.samples_per_step)")
+    ap.add_argument("--no-fit", action="store_true", help="time the evaluations only")
     args = ap.parse_args(argv)
 
     import huxley_casadi as hc
@@ -59,7 +63,8 @@ def main(argv=None) -> int:
             **dynamic_problem.PRIOR), animal=a.id)
         P = idf.fit(sp, static_problem.starts(sp, a.fibre_length_rest, 1, 0)).params
         src = "stage-1 fit"
-    pb = dynamic_problem.prepare(a.trials, P, animal=a.id)
+    pb = dynamic_problem.prepare(a.trials, P, animal=a.id,
+                                 samples_per_step=args.samples_per_step)
     n_sim = sum(tr.duration for tr in pb.trials)
     print(f"animal {a.id}: {len(pb.trials)} dynamic trials, {n_sim:.1f} s simulated, "
           f"{pb.residual.size} residuals; static parameters: {src}")
@@ -84,7 +89,9 @@ def main(argv=None) -> int:
     t_c = []
     for k in range(args.evals):
         t1 = time.perf_counter()
-        ev.cost(z + 0.05 * rng.standard_normal(z.size))
+        Pk = pb.params(z + 0.05 * rng.standard_normal(z.size))
+        for sim in ev.sims:
+            sim.run(Pk)
         t_c.append(time.perf_counter() - t1)
     print(f"cost + gradient (+ Gauss–Newton Hessian) per evaluation: {np.median(t_cg):.2f} s "
           f"(simulation + sensitivities {np.median(t_sim):.2f} s; "
@@ -94,6 +101,8 @@ def main(argv=None) -> int:
     if ev.stats["n_fd"]:
         print(f"  note: {ev.stats['n_fd']} trial evaluations fell back to finite differences")
 
+    if args.no_fit:
+        return 0
     starts = dynamic_problem.starts(pb, args.starts, args.seed)
     t1 = time.perf_counter()
     res = idf.run_starts(pb, starts, workers=args.workers, progress=not args.quiet)

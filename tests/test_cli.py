@@ -261,6 +261,9 @@ def test_identify_bad_input_exits_1(work, capsys):
     rc, _, err = run(["identify", "--data", work["data"], "--animal", "1", "--out",
                       work["dir"] / "bad", "--starts", "0"], capsys)
     assert rc == 1 and "--starts" in one_line(err)
+    rc, _, err = run(["identify", "--data", work["data"], "--animal", "1", "--out",
+                      work["dir"] / "bad", "--samples-per-step", "0"], capsys)
+    assert rc == 1 and "--samples-per-step" in one_line(err)
 
 
 @SLOW

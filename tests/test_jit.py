@@ -141,3 +141,16 @@ def test_identification_compiles_the_steps_its_options_need(monkeypatch):
     assert all(f"Δξ {fine!r} h" in k for k in seen[-1][:2])      # the longest compiles first
     dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=None)
     assert len(seen[-1]) == 4 and not groups(seen[-1], fine)
+    # stage 2 over several samples per step; stage 1 and the joint fit one per sample
+
+    def kinds(keys):
+        return {(k.split("d/d(")[1].split(")")[0], "2 samples per step" in k) for k in keys
+                if k.startswith("radau_sens_step")}
+
+    dynamic.compile_steps(max_rounds=4, samples_per_step=2)
+    assert kinds(seen[-1]) == {(g(dynamic.SENS_NAMES_F_MAX), True), (g(dynamic.SENS_NAMES), True),
+                               (g(static.SENS_NAMES), False)}
+    assert len(steps(seen[-1], DEFAULT_DXI)) == 1 and len(seen[-1]) == 4
+    dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=None, samples_per_step=2)
+    assert kinds(seen[-1]) == {(g(dynamic.SENS_NAMES_F_MAX), True), (g(dynamic.SENS_NAMES), True),
+                               (g(static.SENS_NAMES), False), (g(dynamic.SENS_NAMES), False)}

@@ -91,6 +91,24 @@ def test_options_are_checked(tiny):
     assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 1)
     o = study.StudyOptions(data=str(tiny)).resolved()
     assert (o.starts, o.static_starts, o.max_rounds) == (4, 4, 4)
+    with pytest.raises(UserError, match="--samples-per-step"):
+        study.StudyOptions(data=str(tiny), samples_per_step=0).resolved()
+
+
+def test_identification_with_other_samples_per_step_is_redone(tmp_path):
+    """An identification made with one collocation step per sample (or before the option
+    existed) is not taken for one asked with two, and the other way round."""
+    path = tmp_path / "animal_1.json"
+    spec = dict(data="d.h5", starts=1, static_starts=1, max_rounds=1, seed=0, max_iter=None)
+    opts = dict(data="d.h5", starts=1, static_starts=1, max_rounds=1, ipopt={})
+    path.write_text(json.dumps({"provenance": {"options": opts, "seeds": {"static": 0}}}))
+    assert study._ident_done(path, spec)
+    assert study._ident_done(path, {**spec, "samples_per_step": 1})
+    assert not study._ident_done(path, {**spec, "samples_per_step": 2})
+    path.write_text(json.dumps({"provenance": {"options": {**opts, "samples_per_step": 2},
+                                               "seeds": {"static": 0}}}))
+    assert study._ident_done(path, {**spec, "samples_per_step": 2})
+    assert not study._ident_done(path, spec)
 
 
 # -- a finished study and its report ------------------------------------------------------------

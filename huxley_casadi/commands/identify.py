@@ -59,6 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --joint: grid spacing [h] of the joint fit's second pass, from "
                         "the first pass's optimum on the default grid; 0 skips it "
                         "(default: %(default)s)")
+    p.add_argument("--samples-per-step", type=int, default=1, metavar="K",
+                   help="stage 2: collocation steps over up to K samples where the force "
+                        "stays within 2e-4 F_max of one step per sample (faster fits; "
+                        "docs/numerics.md; default: %(default)s)")
     p.add_argument("--max-iter", type=int, default=None,
                    help="IPOPT iteration limit per start (default: 100)")
     p.add_argument("--fresh", action="store_true",
@@ -91,7 +95,7 @@ def _find_animal(animals: dict, key: str, path):
 def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
              seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
              free_F_max=True, joint=False, joint_dxi=JOINT_REFINED_DXI, progress=True,
-             stream=None) -> dict:
+             stream=None, samples_per_step=1) -> dict:
     """Identify one animal of the recording ``data`` and write the result files in ``out``.
 
     Returns the result dict (the content of ``animal_K.json``).
@@ -106,6 +110,8 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
         raise UserError(f"--starts {starts} / --static-starts {static_starts}: need at least 1")
     if workers < 1:
         raise UserError(f"--workers {workers}: need at least 1")
+    if samples_per_step < 1:
+        raise UserError(f"--samples-per-step {samples_per_step}: need at least 1")
     if joint_dxi is not None and not (joint_dxi >= 0 and joint_dxi < float("inf")):
         raise UserError(f"--joint-dxi {joint_dxi}: need a grid spacing ≥ 0 [h] (0 skips the pass)")
     animals = io.load_animals(data)
@@ -126,19 +132,21 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
                 print(f"[animal {a.id}] {msg}", file=stream or sys.stderr, flush=True)
 
         dynamic_problem.compile_steps(free_F_max=free_F_max, max_rounds=max_rounds,
-                                      joint=joint, joint_dxi=joint_dxi, progress=say)
+                                      joint=joint, joint_dxi=joint_dxi, progress=say,
+                                      samples_per_step=samples_per_step)
     res = dynamic_problem.identify_animal(
         a.trials, a.fibre_length_rest, animal=a.id, n_starts=starts,
         n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
         checkpoint=ckpt, max_rounds=max_rounds, static_rtol=static_rtol, ipopt=ipopt,
         free_F_max=free_F_max, joint=joint, joint_dxi=joint_dxi or None, progress=progress,
-        stream=stream)
+        stream=stream, samples_per_step=samples_per_step)
     d = res.to_dict()
     d["provenance"] = provenance(
         dict(data=str(data), animal=str(a.id), starts=starts, static_starts=static_starts,
              workers=workers, scheduler=scheduler, max_rounds=max_rounds,
              static_rtol=static_rtol, free_F_max=res.options["free_F_max"],
              joint=res.options["joint"], joint_dxi=res.options.get("joint_dxi"), ipopt=ipopt,
+             samples_per_step=samples_per_step,
              start_method="sobol (scrambled)",
              simulation_method="collocation"),
         seeds=dict(static=seed, dynamic=seed + 1), wall_time=time.perf_counter() - t0,
@@ -186,7 +194,8 @@ def run(args) -> int:
              static_starts=args.static_starts, workers=args.workers, scheduler=args.scheduler,
              seed=args.seed, max_rounds=args.max_rounds, static_rtol=args.static_rtol,
              max_iter=args.max_iter, fresh=args.fresh, free_F_max=not args.fixed_fmax,
-             joint=args.joint, joint_dxi=args.joint_dxi, progress=not args.quiet)
+             joint=args.joint, joint_dxi=args.joint_dxi, progress=not args.quiet,
+             samples_per_step=args.samples_per_step)
     return 0
 
 

@@ -65,6 +65,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="IPOPT iteration limit per start (default: the identification's, 100)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the identification's starts (default: %(default)s)")
+    p.add_argument("--samples-per-step", type=int, default=1, metavar="K",
+                   help="identification, stage 2: collocation steps over up to K samples "
+                        "where the force stays within 2e-4 F_max of one step per sample "
+                        "(faster; docs/numerics.md; default: %(default)s)")
     p.add_argument("--fresh", action="store_true",
                    help="redo every stage, ignoring earlier results and checkpoints in DIR "
                         "(default: resume)")
@@ -95,7 +99,7 @@ def options_from_args(args):
                         starts=args.starts, static_starts=args.static_starts,
                         max_rounds=args.max_rounds, max_iter=args.max_iter, seed=args.seed,
                         workers=args.workers, scheduler=args.scheduler, fresh=args.fresh,
-                        report_only=args.report_only)
+                        report_only=args.report_only, samples_per_step=args.samples_per_step)
 
 
 def run(args) -> int:
