@@ -47,6 +47,7 @@ def file_sha256(path) -> str:
             h.update(block)
     return h.hexdigest()
 
+
 FORMAT_NAME = "huxley_casadi recording"
 #: version of the layout written by this module; files of a newer version are refused
 FORMAT_VERSION = 1

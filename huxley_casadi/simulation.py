@@ -137,14 +137,13 @@ def step_recipes(sens_groups=(), dxi: float = DEFAULT_DXI, *, x_lo: float = DEFA
 
     # "label | what else the code depends on" (the label is what progress messages show)
     grid = f"{n}-point window, Δξ {dxi!r} h"
-    if samples_per_step > 1:
-        grid += f", {int(samples_per_step)} samples per step"
+    multi = f", {int(samples_per_step)} samples per step" if samples_per_step > 1 else ""
     more = f" | x_lo {x_lo!r}, max_shift {int(max_shift)}, sources {source_hash()}"
-    recipes = [(f"radau_sens_step d/d({', '.join(g)}), {grid}{more}",
+    recipes = [(f"radau_sens_step d/d({', '.join(g)}), {grid}{multi}{more}",
                 lambda g=tuple(g): _sens_step(stepper("force", int(samples_per_step)), g))
                for g in sens_groups]
-    return recipes + [(f"radau_step, {grid.split(', ')[0]}, {grid.split(', ')[1]}{more}",
-                       lambda: stepper("all").step)]
+    # (the plain step always steps once per sample: run and simulate)
+    return recipes + [(f"radau_step, {grid}{more}", lambda: stepper("all").step)]
 
 
 def precompile(sens_groups=(), dxi: float = DEFAULT_DXI, *, jobs: int | None = None,
@@ -713,37 +712,35 @@ class Simulator:
         starts = np.flatnonzero(self._cuts[:B])
         ends = np.append(starts[1:], B)
         # the steps: a group of base intervals, or the substeps of one refined interval
-        t0s, t1s, inner = [], [], []      # inner: base points inside each step
+        points, inner = [g[0]], []        # inner: base points inside each step
         end_base = []                     # base point at each step's end (−1: a substep's)
         for a, b in zip(starts, ends):
             m = int(self.substeps[a]) if b == a + 1 else 1
-            pts = np.linspace(g[a], g[b], m + 1)
-            for i in range(m):
-                t0s.append(pts[i]), t1s.append(pts[i + 1])
-                last = i == m - 1
-                inner.append(list(range(a + 1, b)) if last else [])
-                end_base.append(b if last else -1)
-        t0s, t1s = np.array(t0s), np.array(t1s)
-        dt = t1s - t0s
+            points.extend(np.linspace(g[a], g[b], m + 1)[1:])
+            inner.extend([[]] * (m - 1) + [list(range(a + 1, b))])
+            end_base.extend([-1] * (m - 1) + [b])
+        grid = np.array(points)
+        t0s, t1s = grid[:-1], grid[1:]
         spl = self.trial.length_spline
-        # l_MTC on the step as the cubic through the spline at τ = 0, 1/3, 2/3, 1: exact at
-        # the collocation points (1/3, 1), which is all the stage equations use; within one
-        # spline piece it is that piece
+        U = self.trial.interval_inputs(grid, self.pulse_width)      # (stim, xb, t_k, a0…a3)
+        dt = U[2] = np.diff(grid)
+        # l_MTC on the step as the cubic through the spline at τ = 0, 1/3, 2/3, 1 in place of
+        # the spline piece at the step's start: exact at the collocation points (1/3, 1),
+        # which is all the stage equations use; within one spline piece it is that piece
         tau = np.array([0.0, 1 / 3, 2 / 3, 1.0])
         L = spl(t0s[:, None] + tau[None, :] * dt[:, None])
         V = np.vander(tau, 4, increasing=True)                   # in τ
         coef = np.linalg.solve(V, L.T)                           # 4 × n_steps, powers of τ
-        a = coef / dt[None, :] ** np.arange(4)[:, None]           # powers of t − t_k
-        stim = self.trial.stim_at(0.5 * (t0s + t1s), self.pulse_width)
-        xb = np.full_like(dt, 0.0 if self.trial.blebbistatin else 1.0)
+        U[3:7] = coef / dt[None, :] ** np.arange(4)[:, None]     # powers of t − t_k
         s = k - 1
         taus = np.ones((s, dt.size))
         lms = np.tile(spl(t1s), (s, 1))
+        l_base = spl(g)
         for j, pts in enumerate(inner):
             for i, b in enumerate(pts):
                 taus[i, j] = (g[b] - t0s[j]) / dt[j]
-                lms[i, j] = spl(g[b])
-        U = np.vstack([stim, xb, dt, a, taus, lms, spl(t1s, 1)])
+                lms[i, j] = l_base[b]
+        U = np.vstack([U, taus, lms, spl(t1s, 1)])
         slot = np.full(B + 1, -1)        # for each base point: (step, row of its force)
         step_of = np.full(B + 1, -1)
         for j, b in enumerate(end_base):

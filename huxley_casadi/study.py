@@ -177,7 +177,6 @@ def quick_trials(trials: Sequence) -> list:
     return [tr for tr in trials if tr.kind == "metabolic" or tr.name in keep]
 
 
-
 def write_quick_data(data, out_path, animals) -> Path:
     """Write the quick study's recording: ``animals`` (ids) of ``data`` with
     :func:`quick_trials`, and ``data``'s provenance (the truth parameters of virtual data).

@@ -76,7 +76,6 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-
 def _find_animal(animals: dict, key, path):
     from ..errors import UserError
 
