@@ -47,6 +47,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .commands.identify import JOINT_REFINED_DXI
 from .errors import SolverFailure, UserError
 from .io import file_sha256
 
@@ -100,6 +101,12 @@ class StudyOptions:
     sim_method : integrator of the energetics simulations.
     samples_per_step : the identification's stage-2 collocation steps span up to this
         many samples (``identify --samples-per-step``; docs/numerics.md).
+    joint : end each animal's identification with the joint fit of all parameters
+        (``identify --joint``, problems/joint.py; needs ``max_rounds`` > 1). The procedure
+        that passes the acceptance on the virtual laboratory, at ≈ 30–70 min more per
+        animal (docs/identification.md).
+    joint_dxi : grid spacing [h] of the joint fit's second pass (``identify --joint-dxi``;
+        None or 0 skips it).
     """
 
     data: str | None = None
@@ -117,6 +124,8 @@ class StudyOptions:
     report_only: bool = False
     sim_method: str = "collocation"
     samples_per_step: int = 1
+    joint: bool = False
+    joint_dxi: float | None = JOINT_REFINED_DXI
 
     def resolved(self) -> "StudyOptions":
         """The options with the mode's defaults filled in, checked (:class:`UserError`)."""
@@ -132,6 +141,12 @@ class StudyOptions:
             raise UserError(f"--max-iter {o.max_iter}: need at least 1")
         if o.samples_per_step < 1:
             raise UserError(f"--samples-per-step {o.samples_per_step}: need at least 1")
+        if o.joint and o.max_rounds < 2:
+            raise UserError(f"--joint with --max-rounds {o.max_rounds}: the joint fit follows "
+                            "round 2's stage 1, so it needs at least 2 rounds")
+        if o.joint_dxi is not None and not (0 <= o.joint_dxi < math.inf):
+            raise UserError(f"--joint-dxi {o.joint_dxi}: need a grid spacing ≥ 0 [h] "
+                            "(0 skips the pass)")
         return o
 
 
@@ -278,7 +293,17 @@ def model_checks(animal, ident: dict, truth=None) -> dict:
 def _ident_options(spec: dict) -> dict:
     return dict(starts=spec["starts"], static_starts=spec["static_starts"], seed=spec["seed"],
                 max_rounds=spec["max_rounds"], max_iter=spec["max_iter"],
-                samples_per_step=spec.get("samples_per_step", 1))
+                samples_per_step=spec.get("samples_per_step", 1),
+                joint=spec.get("joint", False),
+                joint_dxi=spec.get("joint_dxi", JOINT_REFINED_DXI))
+
+
+def _joint_wanted(spec: dict) -> tuple[bool, float | None]:
+    """(joint, joint_dxi) as the identification records them in its options: the joint
+    fit only with more than one round, its grid only with the joint fit (and not 0)."""
+    joint = bool(spec.get("joint", False) and spec["max_rounds"] > 1)
+    dxi = spec.get("joint_dxi", JOINT_REFINED_DXI)
+    return joint, (float(dxi) if joint and dxi else None)
 
 
 def _ident_done(path: Path, spec: dict) -> bool:
@@ -295,6 +320,8 @@ def _ident_done(path: Path, spec: dict) -> bool:
     if d["provenance"].get("seeds", {}).get("static") != spec["seed"]:
         return False
     if o.get("samples_per_step", 1) != spec.get("samples_per_step", 1):
+        return False
+    if (bool(o.get("joint", False)), o.get("joint_dxi")) != _joint_wanted(spec):
         return False
     ipopt = o.get("ipopt") or {}
     return ipopt.get("max_iter") == spec["max_iter"]
@@ -565,7 +592,8 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
                   static_starts=o.static_starts, seed=o.seed, max_rounds=o.max_rounds,
                   max_iter=o.max_iter, fresh=o.fresh, truth=has_truth,
                   sim_method=o.sim_method, workers=1,
-                  samples_per_step=o.samples_per_step) for k in ids]
+                  samples_per_step=o.samples_per_step, joint=o.joint,
+                  joint_dxi=o.joint_dxi) for k in ids]
     # one animal alone: its starts may use the workers instead
     if len(specs) == 1 and not o.scheduler:
         specs[0]["workers"] = o.workers
@@ -584,7 +612,8 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
         from problems.dynamic import compile_steps
 
         compile_steps(max_rounds=o.max_rounds, progress=say,
-                      samples_per_step=o.samples_per_step)
+                      samples_per_step=o.samples_per_step, joint=o.joint,
+                      joint_dxi=o.joint_dxi)
     t_tasks = time.perf_counter()
     n_done = [0]
 

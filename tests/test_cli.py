@@ -366,6 +366,9 @@ def test_study_bad_input_exits_1(work, capsys):
     rc, _, err = run(["study", "--data", work["data"], "--out", work["dir"] / "s",
                       "--workers", "0"], capsys)
     assert rc == 1 and "--workers" in one_line(err)
+    rc, _, err = run(["study", "--data", work["data"], "--out", work["dir"] / "s",
+                      "--quick", "--joint"], capsys)
+    assert rc == 1 and "--joint with --max-rounds 1" in one_line(err)
 
 
 def test_acceptance_report_only_judges_finished_results(work, identified, tmp_path, capsys):

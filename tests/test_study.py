@@ -93,6 +93,13 @@ def test_options_are_checked(tiny):
     assert (o.starts, o.static_starts, o.max_rounds) == (4, 4, 4)
     with pytest.raises(UserError, match="--samples-per-step"):
         study.StudyOptions(data=str(tiny), samples_per_step=0).resolved()
+    # the joint fit follows round 2's stage 1: not with one round (the quick study)
+    with pytest.raises(UserError, match="--joint with --max-rounds 1"):
+        study.StudyOptions(data=str(tiny), quick=True, joint=True).resolved()
+    with pytest.raises(UserError, match="--joint-dxi -0.1"):
+        study.StudyOptions(data=str(tiny), joint=True, joint_dxi=-0.1).resolved()
+    o = study.StudyOptions(data=str(tiny), joint=True).resolved()
+    assert o.joint and o.joint_dxi == pytest.approx(0.025)
 
 
 def test_identification_with_other_samples_per_step_is_redone(tmp_path):
@@ -109,6 +116,38 @@ def test_identification_with_other_samples_per_step_is_redone(tmp_path):
                                                "seeds": {"static": 0}}}))
     assert study._ident_done(path, {**spec, "samples_per_step": 2})
     assert not study._ident_done(path, spec)
+
+
+def test_identification_with_other_joint_options_is_redone(tmp_path):
+    """An identification without the joint fit is not taken for one asked with it, nor
+    one whose second pass ran on another grid (or was skipped); with one round the joint
+    fit is never made, so asking for it changes nothing."""
+    path = tmp_path / "animal_1.json"
+    spec = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, seed=0, max_iter=None)
+    opts = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, ipopt={})
+
+    def write(**o):
+        path.write_text(json.dumps({"provenance": {"options": {**opts, **o},
+                                                   "seeds": {"static": 0}}}))
+
+    write(joint=False)
+    assert study._ident_done(path, spec)
+    assert not study._ident_done(path, {**spec, "joint": True})
+    write(joint=True, joint_dxi=0.025)
+    assert study._ident_done(path, {**spec, "joint": True})
+    assert study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0.025})
+    assert not study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0.0125})
+    assert not study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0})
+    assert not study._ident_done(path, spec)
+    write(joint=True)                               # second pass skipped (joint_dxi 0)
+    assert study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0})
+    assert not study._ident_done(path, {**spec, "joint": True})
+    one = {**spec, "max_rounds": 1}
+    opts["max_rounds"] = 1
+    write(joint=False)
+    assert study._ident_done(path, {**one, "joint": True})
+    o = study._ident_options({**spec, "joint": True, "joint_dxi": 0.0125})
+    assert (o["joint"], o["joint_dxi"]) == (True, 0.0125)
 
 
 # -- a finished study and its report ------------------------------------------------------------

@@ -26,6 +26,7 @@ def _animals(s: str) -> tuple:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..study import FULL, QUICK
+    from .identify import JOINT_REFINED_DXI
 
     p.add_argument("--data", metavar="FILE",
                    help="HDF5 recording (docs/data_format.md), e.g. data/virtual_lab.h5 "
@@ -69,6 +70,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="identification, stage 2: collocation steps over up to K samples "
                         "where the force stays within 2e-4 F_max of one step per sample "
                         "(faster; docs/numerics.md; default: %(default)s)")
+    p.add_argument("--joint", action="store_true",
+                   help="end each identification with the joint fit of all parameters to "
+                        "every trial (identify --joint; the procedure that passes the "
+                        "acceptance, ≈ 30–70 min more per animal; needs 2+ rounds, so not "
+                        "with --quick)")
+    p.add_argument("--joint-dxi", type=float, default=JOINT_REFINED_DXI, metavar="DXI",
+                   help="with --joint: grid spacing [h] of the joint fit's second pass "
+                        "(default: %(default)g; 0 skips it)")
     p.add_argument("--fresh", action="store_true",
                    help="redo every stage, ignoring earlier results and checkpoints in DIR "
                         "(default: resume)")
@@ -99,7 +108,8 @@ def options_from_args(args):
                         starts=args.starts, static_starts=args.static_starts,
                         max_rounds=args.max_rounds, max_iter=args.max_iter, seed=args.seed,
                         workers=args.workers, scheduler=args.scheduler, fresh=args.fresh,
-                        report_only=args.report_only, samples_per_step=args.samples_per_step)
+                        report_only=args.report_only, samples_per_step=args.samples_per_step,
+                        joint=args.joint, joint_dxi=args.joint_dxi)
 
 
 def run(args) -> int:
