@@ -25,32 +25,59 @@ L_MIN, L_MAX = 1e-4, 1.0
 #: its other trials stay within 2.3)
 OVERSMOOTHED = 10.0
 
+#: a signal is quantisation-limited when the noise in its second differences is at most
+#: this many times the quantisation noise q/√12 (the virtual laboratory's 12-bit lengths:
+#: 0.82–1.08; white noise of one quantisation step on top: 3.6)
+QUANTISED = 2.0
 
-def noise_level(y: np.ndarray) -> float:
-    """The noise of a sampled, possibly quantised signal [its units]: the larger of the
-    quantisation noise q/√12 (q the smallest step between the values taken) and the white
-    noise seen in the second differences (std(Δ²y)/√6; at 2 kHz a movement's own second
-    differences are far below either). 0 for a constant signal."""
+
+def _noise_parts(y: np.ndarray) -> tuple[float, float]:
+    """(q/√12, std(Δ²y)/√6): the quantisation noise (q the smallest step between the values
+    taken) and the white noise seen in the second differences (at 2 kHz a movement's own
+    second differences are far below either). Both 0 for a constant signal."""
     y = np.asarray(y, dtype=float)
     gaps = np.diff(np.unique(y))
     q = float(gaps.min()) if gaps.size else 0.0
     white = float(np.std(np.diff(y, 2)) / np.sqrt(6.0)) if y.size > 2 else 0.0
-    return max(q / np.sqrt(12.0), white)
+    return q / np.sqrt(12.0), white
+
+
+def noise_level(y: np.ndarray) -> float:
+    """The noise of a sampled, possibly quantised signal [its units]: the larger of the
+    quantisation noise q/√12 and the white noise seen in the second differences
+    (:func:`_noise_parts`). 0 for a constant signal."""
+    return max(_noise_parts(y))
 
 
 def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, str]:
     """A C² smoothing spline through the samples (a piecewise polynomial, knots at ``t``)
     and how its λ was chosen.
 
-    λ by generalised cross-validation (``scipy.interpolate.make_smoothing_spline``), on the
-    deviation from the mean: on the raw lengths (≈ 8 mm carrying a 0.25-mm movement) GCV
-    flattens the movement. On quantised lengths GCV can still choose a λ that all but
-    flattens it (measured: the 0.25-mm, 4-Hz eccentric sinusoid of virtual animals 6 and 7,
-    0.32 mm off, the velocity off by its whole amplitude, and the truth parameters' force
-    5.5 % F_max RMS off the data instead of 0.3 %). Where the GCV residual exceeds
-    :data:`OVERSMOOTHED` noise levels (:func:`noise_level`), λ is instead the one whose
-    residual RMS equals the noise level (the discrepancy principle; the residual grows
-    with λ)."""
+    The spline is fitted to the deviation from the mean: on the raw lengths (≈ 8 mm
+    carrying a 0.25-mm movement) generalised cross-validation flattens the movement.
+
+    * **Quantisation-limited signals** (a motor's recorded position; :data:`QUANTISED`):
+      λ is the one whose residual RMS equals the quantisation noise q/√12, which is known
+      exactly (the discrepancy principle; the residual grows with λ, so ``brentq`` finds
+      it). GCV is not used there, because its choice on quantised lengths depends on the
+      machine. The 0.25-mm, 4-Hz eccentric sinusoid of virtual animal 7 shows it. On the
+      machine of 2026-12-16, GCV chose a λ that all but flattened the movement: 0.32 mm
+      off, the velocity off by its whole amplitude, the truth parameters' force 5.5 % F_max
+      RMS off the data instead of 0.3 %. On the machine of 12-17 it kept the movement, but
+      7.4 µm (3 % of the amplitude) off at the trial's end. The discrepancy spline is
+      2.5 µm off.
+    * **Other signals** (white noise above the quantisation): λ by GCV
+      (``scipy.interpolate.make_smoothing_spline``). Where the GCV residual exceeds
+      :data:`OVERSMOOTHED` noise levels (:func:`noise_level`), λ is instead chosen by the
+      discrepancy principle, as above. Known limitation: at the end of a trial that ends
+      in fast movement, GCV's spline can be off by a few µm (7 µm for the 4-Hz sinusoid
+      above, at white noise of 0.3–3 µm; the discrepancy spline 1–4 µm up to 1 µm noise).
+      The noise level of white noise comes from the second differences, which a sharp
+      corner in the movement inflates. GCV does not depend on that estimate, so it stays
+      the choice there.
+
+    A signal whose near-straight-line fit is already within the noise keeps GCV: there is
+    nothing to bracket."""
     from scipy.optimize import brentq
 
     t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
@@ -63,13 +90,17 @@ def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, s
     def rms(spl):
         return float(np.sqrt(np.mean((spl(t) - d) ** 2)))
 
-    spl, how = fit(), "gcv"
-    sigma = noise_level(y)
+    quant, white = _noise_parts(y)
+    quantised = quant > 0 and white <= QUANTISED * quant
+    sigma = quant if quantised else max(quant, white)
     lo, hi = -30.0, 10.0        # log10 λ: near interpolation (residual ≈ 0) … near a line
-    if (sigma > 0 and rms(spl) > OVERSMOOTHED * sigma
+    spl, how = (None, "") if quantised else (fit(), "gcv")
+    if (sigma > 0 and (quantised or rms(spl) > OVERSMOOTHED * sigma)
             and rms(fit(10.0 ** hi)) > sigma):   # (else a noise-sized signal: GCV stays)
         e = brentq(lambda e: rms(fit(10.0 ** e)) - sigma, lo, hi, xtol=1e-3)
         spl, how = fit(10.0 ** e), f"discrepancy λ={10.0 ** e:.3g}"
+    elif spl is None:
+        spl, how = fit(), "gcv"
     pp = interpolate.PPoly.from_spline(spl)
     pp.c[-1] += mu
     return pp, how
@@ -183,8 +214,9 @@ class Trial:
     @property
     def length_interpolation(self) -> str:
         """How ``length_spline`` was made: ``"interpolating"``, ``"gcv"`` (the smoothing
-        spline with λ by generalised cross-validation) or ``"discrepancy λ=…"`` (GCV had
-        flattened the movement; see :func:`smoothing_spline`)."""
+        spline with λ by generalised cross-validation) or ``"discrepancy λ=…"`` (λ by the
+        discrepancy principle: quantised lengths, or GCV had flattened the movement; see
+        :func:`smoothing_spline`)."""
         return self._length_interpolation[1]
 
     @cached_property

@@ -61,6 +61,7 @@ def test_smoothing_spline_keeps_a_quantised_movement():
     lsb = 4e-3 / 4096
     rec = l0 + np.round((exact - l0) / lsb) * lsb
     tr = hc.Trial(t=tt, l_mtc=rec, name="quantised", smooth_length=True)
+    assert tr.length_interpolation.startswith("discrepancy")    # λ from the known noise
     s = tr.length_spline
     assert np.max(np.abs(s(tt) - exact)) < 5e-6                 # < 2 % of the amplitude
     v_exact = -A * 2 * np.pi * f * np.sin(2 * np.pi * f * tt)
@@ -72,9 +73,12 @@ def test_smoothing_spline_keeps_a_quantised_movement():
 
 
 def test_smoothing_spline_where_gcv_flattens_the_movement(monkeypatch):
-    """Virtual animal 7's 0.25-mm, 4-Hz eccentric sinusoid as recorded (12-bit lengths): GCV
-    alone chooses a λ that all but flattens the movement; the spline then takes λ by the
-    discrepancy principle and keeps the movement and its velocity."""
+    """Virtual animal 7's 0.25-mm, 4-Hz eccentric sinusoid as recorded (12-bit lengths).
+    GCV's λ on it depends on the machine: on one it all but flattened the movement, on
+    another it left the trial's end 7.4 µm off. Quantised lengths therefore take λ by the
+    discrepancy principle, and the spline keeps the movement and its velocity. A signal
+    with white noise keeps GCV, and falls back to the discrepancy principle where GCV
+    flattens it."""
     from scipy import interpolate
 
     from huxley_casadi import virtual_lab as vl
@@ -83,26 +87,51 @@ def test_smoothing_spline_where_gcv_flattens_the_movement(monkeypatch):
     P = vl.published(7)
     exact = vl._protocol_trial(P, 7, "sin_0.25mm_4Hz_ecc", 2000.0)
     tt, rec = exact.t, vl.measured_length(exact.l_mtc, P.l_mtc_opt)
-    gcv = interpolate.make_smoothing_spline(tt, rec - rec.mean())
     sigma = noise_level(rec)
     assert sigma == pytest.approx(4e-3 / 4096 / np.sqrt(12), rel=1e-6)     # quantisation
-    # (scipy 1.x's GCV flattens this one: 625 noise levels; should a later scipy not, the
-    # movement must be kept all the same, and the forced case below tests the fallback)
-    flattened = np.sqrt(np.mean((gcv(tt) - (rec - rec.mean())) ** 2)) > 100 * sigma
 
-    def check(tr, discrepancy=True):
+    def check(tr, data, noise, discrepancy=True):
         assert tr.length_interpolation.startswith("discrepancy") == discrepancy
         s = tr.length_spline
-        if discrepancy:
-            assert np.sqrt(np.mean((s(tt) - rec) ** 2)) == pytest.approx(sigma, rel=1e-2)
-        assert np.max(np.abs(s(tt) - exact.l_mtc)) < 5e-6
-        v = exact.length_spline(tt, 1)
         inner = slice(50, -50)
+        if discrepancy:
+            assert np.sqrt(np.mean((s(tt) - data) ** 2)) == pytest.approx(noise, rel=1e-2)
+            assert np.max(np.abs(s(tt) - exact.l_mtc)) < 5e-6      # < 2 % of the amplitude
+        else:
+            # GCV: within the noise, and < 2 % of the amplitude away from the ends (at the
+            # fast end of this trial GCV's spline is ~7 µm off: the known limitation)
+            assert np.sqrt(np.mean((s(tt) - data) ** 2)) < OVERSMOOTHED * noise
+            assert np.max(np.abs(s(tt) - exact.l_mtc)[inner]) < 5e-6
+        v = exact.length_spline(tt, 1)
         assert np.sqrt(np.mean((s(tt, 1) - v)[inner] ** 2)) < 0.03 * np.max(np.abs(v))
 
-    check(hc.Trial(t=tt, l_mtc=rec, name="animal 7 ecc", smooth_length=True), flattened)
-    # the fallback, whatever scipy's GCV does: a GCV that returns a near-straight line
+    # quantised lengths: the discrepancy principle, and GCV is not even asked
     real, gcv_calls = interpolate.make_smoothing_spline, []
+
+    def counting(x, y, lam=None):
+        if lam is None:
+            gcv_calls.append(1)
+        return real(x, y, lam=lam)
+
+    monkeypatch.setattr(interpolate, "make_smoothing_spline", counting)
+    check(hc.Trial(t=tt, l_mtc=rec, name="animal 7 ecc", smooth_length=True), rec, sigma)
+    assert gcv_calls == []
+    monkeypatch.undo()
+    # animal 1's same trial, where GCV happened to keep the movement: the same rule
+    P1 = vl.published(1)
+    ex1 = vl._protocol_trial(P1, 1, "sin_0.25mm_4Hz_ecc", 2000.0)
+    rec1 = vl.measured_length(ex1.l_mtc, P1.l_mtc_opt)
+    tr1 = hc.Trial(t=ex1.t, l_mtc=rec1, name="a1", smooth_length=True)
+    assert tr1.length_interpolation.startswith("discrepancy")
+    assert np.max(np.abs(tr1.length_spline(ex1.t) - ex1.l_mtc)) < 5e-6
+    # white noise (not quantised): GCV keeps the movement ...
+    noisy = exact.l_mtc + np.random.default_rng(7).normal(0.0, 1e-6, tt.size)
+    sd = noise_level(noisy)
+    assert sd == pytest.approx(1e-6, rel=0.1)
+    check(hc.Trial(t=tt, l_mtc=noisy, name="white", smooth_length=True), noisy, sd,
+          discrepancy=False)
+    # ... and where it returns a near-straight line, the discrepancy principle takes over
+    gcv_calls.clear()
 
     def line_for_gcv(x, y, lam=None):
         if lam is None:
@@ -110,16 +139,9 @@ def test_smoothing_spline_where_gcv_flattens_the_movement(monkeypatch):
         return real(x, y, lam=1e3 if lam is None else lam)
 
     monkeypatch.setattr(interpolate, "make_smoothing_spline", line_for_gcv)
-    check(hc.Trial(t=tt, l_mtc=rec, name="forced", smooth_length=True))
+    check(hc.Trial(t=tt, l_mtc=noisy, name="forced", smooth_length=True), noisy, sd)
     monkeypatch.undo()
     assert gcv_calls == [1]
-    # where GCV keeps the movement (animal 1's same trial) it is kept, as before
-    P1 = vl.published(1)
-    ex1 = vl._protocol_trial(P1, 1, "sin_0.25mm_4Hz_ecc", 2000.0)
-    tr1 = hc.Trial(t=ex1.t, l_mtc=vl.measured_length(ex1.l_mtc, P1.l_mtc_opt), name="a1",
-                   smooth_length=True)
-    assert tr1.length_interpolation == "gcv"
-    assert np.sqrt(np.mean((tr1.length_spline(ex1.t) - tr1.l_mtc) ** 2)) < OVERSMOOTHED * sigma
 
 
 def test_noise_level_of_quantised_and_of_white_noise():
