@@ -44,6 +44,31 @@ def reference_loop() -> float:
     return time.perf_counter() - t0
 
 
+def reference_compiled(repeat: int = 5) -> float:
+    """Nanoseconds per instruction of a fixed compiled SX kernel (gcc, the project's flags).
+
+    The pure-Python loop does not track compiled code: on 2026-12-17 it ran 1.25 s where
+    it had run 0.99 s, while the compiled collocation step ran 2.3× faster. The kernel is
+    what the step is made of — straight-line multiply–adds with erf and exp — so this is
+    the figure to compare the step's times by across machines."""
+    from huxley_casadi.jit import compiled
+
+    x = ca.SX.sym("x", 64)
+    y = x
+    for _ in range(40):
+        y = 0.5 * y + 0.3 * ca.erf(y) + 0.2 * ca.exp(-y * y)
+    sx = ca.Function("reference_kernel", [x], [y])
+    f = compiled(sx)
+    F = f.mapaccum("reference_traj", 1000)
+    x0 = np.linspace(-1.0, 1.0, 64)
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        F(x0)
+        ts.append(time.perf_counter() - t0)
+    return min(ts) / 1000 / sx.n_instructions() * 1e9
+
+
 def truncated(tr: hc.Trial, duration: float) -> hc.Trial:
     """The first ``duration`` seconds of ``tr`` (for the slow scipy baseline)."""
     keep = tr.t <= tr.t[0] + duration + 1e-12
@@ -80,7 +105,8 @@ def main(argv=None) -> int:
              f"load average at start: {os.getloadavg()[0]:.2f} (other work on the machine "
              f"slows every figure below)",
              f"machine reference (to compare figures across machines): {reference_loop():.2f} s "
-             f"for a pure-Python loop of 1e7 additions", ""]
+             f"for a pure-Python loop of 1e7 additions; {reference_compiled():.2f} ns per "
+             f"instruction of a compiled SX kernel of multiply-adds, erf and exp", ""]
 
     def say(s=""):
         print(s, flush=True)
@@ -100,13 +126,15 @@ def main(argv=None) -> int:
     stepper = simulation._stepper(hc.BondGrid().n_points, 0.05, -1.0, 63, "unrolled")
     stepper.step
     t_build = time.perf_counter() - t0
+    # (the step is compiled on the first run, not when the Simulator is made)
     t0 = time.perf_counter()
     sim = hc.Simulator(tr)
-    t_compile = time.perf_counter() - t0
     r = sim.run(p)
+    t_compile = time.perf_counter() - t0
     say(f"model build (SX step, {stepper.fused_instructions['radau']} instructions without the "
         f"extra Newton iterations): {t_build:.2f} s; "
-        f"compile (gcc, cold cache): {t_compile:.2f} s; later builds load the cached library")
+        f"compile (gcc, cold cache) and first run: {t_compile:.2f} s; later builds load the "
+        f"cached library")
     t0 = time.perf_counter()
     hc.Simulator(tr)
     say(f"Simulator construction with a warm cache: {time.perf_counter() - t0:.3f} s")
