@@ -47,7 +47,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .commands.identify import JOINT_REFINED_DXI
+from .commands.identify import JOINT_REFINED_DXI, check_joint_dxi
 from .errors import SolverFailure, UserError
 from .io import file_sha256
 
@@ -144,9 +144,7 @@ class StudyOptions:
         if o.joint and o.max_rounds < 2:
             raise UserError(f"--joint with --max-rounds {o.max_rounds}: the joint fit follows "
                             "round 2's stage 1, so it needs at least 2 rounds")
-        if o.joint_dxi is not None and not (0 <= o.joint_dxi < math.inf):
-            raise UserError(f"--joint-dxi {o.joint_dxi}: need a grid spacing ≥ 0 [h] "
-                            "(0 skips the pass)")
+        check_joint_dxi(o.joint_dxi)
         return o
 
 
@@ -299,11 +297,11 @@ def _ident_options(spec: dict) -> dict:
 
 
 def _joint_wanted(spec: dict) -> tuple[bool, float | None]:
-    """(joint, joint_dxi) as the identification records them in its options: the joint
-    fit only with more than one round, its grid only with the joint fit (and not 0)."""
-    joint = bool(spec.get("joint", False) and spec["max_rounds"] > 1)
-    dxi = spec.get("joint_dxi", JOINT_REFINED_DXI)
-    return joint, (float(dxi) if joint and dxi else None)
+    """(joint, joint_dxi) as the identification records them in its options."""
+    from problems.dynamic import joint_options
+
+    return joint_options(spec.get("joint", False), spec.get("joint_dxi", JOINT_REFINED_DXI),
+                         spec["max_rounds"])
 
 
 def _ident_done(path: Path, spec: dict) -> bool:

@@ -94,13 +94,13 @@ def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, s
     quantised = quant > 0 and white <= QUANTISED * quant
     sigma = quant if quantised else max(quant, white)
     lo, hi = -30.0, 10.0        # log10 λ: near interpolation (residual ≈ 0) … near a line
-    spl, how = (None, "") if quantised else (fit(), "gcv")
-    if (sigma > 0 and (quantised or rms(spl) > OVERSMOOTHED * sigma)
+    gcv = None if quantised else fit()     # (not fitted where it is not used)
+    if (sigma > 0 and (quantised or rms(gcv) > OVERSMOOTHED * sigma)
             and rms(fit(10.0 ** hi)) > sigma):   # (else a noise-sized signal: GCV stays)
         e = brentq(lambda e: rms(fit(10.0 ** e)) - sigma, lo, hi, xtol=1e-3)
         spl, how = fit(10.0 ** e), f"discrepancy λ={10.0 ** e:.3g}"
-    elif spl is None:
-        spl, how = fit(), "gcv"
+    else:
+        spl, how = (fit() if gcv is None else gcv), "gcv"
     pp = interpolate.PPoly.from_spline(spl)
     pp.c[-1] += mu
     return pp, how

@@ -194,6 +194,15 @@ def _max_rel_change(a: dict, b: dict) -> float:
     return max(abs(a[n] / b[n] - 1.0) for n in a)
 
 
+def joint_options(joint: bool, joint_dxi: float | None, max_rounds: int
+                  ) -> tuple[bool, float | None]:
+    """(joint, joint_dxi) as :func:`identify_animal` applies them: the joint fit follows
+    round 2's stage 1, so it needs more than one round; its second pass needs the joint fit
+    and a spacing other than 0 (None: no second pass)."""
+    joint = bool(joint and max_rounds > 1)
+    return joint, (float(joint_dxi) if joint and joint_dxi else None)
+
+
 def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool = False,
                   joint_dxi: float | None = JOINT_REFINED_DXI, jobs: int | None = None,
                   progress=None, samples_per_step: int = 1) -> list[str]:
@@ -206,11 +215,12 @@ def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool =
     stage2 = [SENS_NAMES_F_MAX if free_F_max and max_rounds > 1 else SENS_NAMES]
     if max_rounds > 1:
         stage2.append(SENS_NAMES)       # later rounds' stage 2
+    joint, joint_dxi = joint_options(joint, joint_dxi, max_rounds)
     per_sample = [static_problem.SENS_NAMES]        # stage 1 and the joint fit
-    if joint and max_rounds > 1:
+    if joint:
         per_sample.append(SENS_NAMES)
     recipes = []
-    if joint and joint_dxi and max_rounds > 1:
+    if joint_dxi is not None:
         recipes += step_recipes((SENS_NAMES, static_problem.SENS_NAMES), joint_dxi)
     if samples_per_step > 1:           # (without its plain step: the one below)
         recipes += step_recipes(stage2, DEFAULT_DXI, samples_per_step=samples_per_step)[:-1]
@@ -259,8 +269,7 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     dyn = dict(prior or PRIOR)
     ckpt = checkpoint or Checkpoint(None)
     free_F_max = bool(free_F_max and max_rounds > 1)
-    joint = bool(joint and max_rounds > 1)
-    joint_dxi = float(joint_dxi) if joint and joint_dxi else None
+    joint, joint_dxi = joint_options(joint, joint_dxi, max_rounds)
     opts = dict(n_starts=n_starts, n_static_starts=n_static_starts, seed=seed,
                 max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn,
                 free_F_max=free_F_max, joint=joint, ipopt=ipopt or {})

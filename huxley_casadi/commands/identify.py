@@ -92,6 +92,14 @@ def _find_animal(animals: dict, key: str, path):
     raise UserError(f"{path}: no animal {key!r} (animals: {', '.join(map(str, animals))})")
 
 
+def check_joint_dxi(joint_dxi) -> None:
+    """``--joint-dxi`` is None (no second pass) or a grid spacing ≥ 0 [h] (UserError)."""
+    from ..errors import UserError
+
+    if joint_dxi is not None and not (joint_dxi >= 0 and joint_dxi < float("inf")):
+        raise UserError(f"--joint-dxi {joint_dxi}: need a grid spacing ≥ 0 [h] (0 skips the pass)")
+
+
 def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
              seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
              free_F_max=True, joint=False, joint_dxi=JOINT_REFINED_DXI, progress=True,
@@ -112,8 +120,7 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
         raise UserError(f"--workers {workers}: need at least 1")
     if samples_per_step < 1:
         raise UserError(f"--samples-per-step {samples_per_step}: need at least 1")
-    if joint_dxi is not None and not (joint_dxi >= 0 and joint_dxi < float("inf")):
-        raise UserError(f"--joint-dxi {joint_dxi}: need a grid spacing ≥ 0 [h] (0 skips the pass)")
+    check_joint_dxi(joint_dxi)
     animals = io.load_animals(data)
     a = _find_animal(animals, animal, data)
     out = Path(out)
