@@ -492,9 +492,12 @@ class RadauStepper:
         else:
             # robust: CasADi rootfinder on the SX residual
             G = ca.Function("G", [Zs, ca.vertcat(X, U, p)], [res_s])
+            # a failed solve shows in the step's newton_res output, which the simulator
+            # checks (and reports); CasADi's own warning per failed evaluation would print
+            # a line for every step of a diverging trial point, outside the run's log
             rf = ca.rootfinder("stage_newton", "newton", G,
                                {"abstol": self.abstol, "max_iter": self.max_iter,
-                                "error_on_fail": False})
+                                "error_on_fail": False, "show_eval_warnings": False})
             z0f = ca.Function("Z0", [X, U, p], [pre["Z0"]])
             Xm, Um, pm = (ca.MX.sym(n, v.sparsity()) for n, v in (("X", X), ("U", U), ("p", p)))
             X_new, y = post(rf(z0f(Xm, Um, pm), ca.vertcat(Xm, Um, pm)), Xm, Um, pm)

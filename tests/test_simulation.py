@@ -124,6 +124,20 @@ def test_fast_and_robust_newton_give_the_same_step(trials):
     assert np.max(np.abs(fast.force - robust.force)) < 1e-9 * P1.F_max
 
 
+def test_a_failed_robust_step_is_in_its_output_not_on_the_console(trials, capfd):
+    """A state that makes the rootfinder fail (NaN) gives a non-finite Newton residual,
+    which the simulator checks, and no CasADi warning line on stdout or stderr."""
+    sim = hc.Simulator(trials["con"], newton="rootfinder")
+    step = sim.stepper.step
+    X = np.full(step.size1_in(0), np.nan)
+    capfd.readouterr()
+    Xf, y = step(X, sim.Ustep[:, 0], P1.to_vector())
+    out, err = capfd.readouterr()
+    nres = float(np.asarray(y).ravel()[sim.stepper.output_names.index("newton_res")])
+    assert not np.isfinite(nres) or nres > RESIDUAL_TOL
+    assert "WARNING" not in out + err
+
+
 def test_other_sigma_falls_back_to_robust_stepper():
     tr = sinusoid_trial(P1, 0.1e-3, 4.0, 4, "con", cycles=1)
     r = hc.Simulator(tr).run(P1.replace(sigma=0.06))
