@@ -24,9 +24,10 @@ Multi-start (:func:`sample_starts`: scrambled Sobol or Latin hypercube, seeded) 
 starts in separate processes (``concurrent.futures`` with the ``spawn`` context) or
 through a Dask scheduler (:func:`run_starts`) — never threads around IPOPT: MUMPS is not
 thread-safe. Every start's IPOPT status is kept; only ``Solve_Succeeded`` counts as
-converged (``Solved_To_Acceptable_Level`` is accepted but flagged); a failed simulation
-fails the start, not the run. A :class:`Checkpoint` is written after every finished start
-and a rerun resumes from it.
+converged (``Solved_To_Acceptable_Level`` and our ``Stalled_Cost`` are accepted but
+flagged; a problem polished by scipy's TRF instead, ``solver="trf"``, converges with one of
+its own tests, :data:`TRF_STATUS`); a failed simulation fails the start, not the run. A
+:class:`Checkpoint` is written after every finished start and a rerun resumes from it.
 
 Identifiability at the optimum (:func:`identifiability`): Fisher information from the
 residual Jacobian, standard errors, correlations and the eigen-decomposition that names
@@ -60,8 +61,25 @@ from .simulation import SimulationError, Simulator
 from .trial import Trial
 
 #: IPOPT statuses that count as converged, and those accepted but flagged
-SUCCESS = ("Solve_Succeeded",)
+SUCCESS = ("Solve_Succeeded", "Converged_Gradient", "Converged_Cost", "Converged_Step",
+           "Converged_Cost_Step")
 ACCEPTABLE = ("Solved_To_Acceptable_Level", "Stalled_Cost")
+
+#: the problem's ``solver``: IPOPT (every fit) or scipy's trust-region-reflective least
+#: squares (``scipy.optimize.least_squares``, method "trf": Gauss–Newton steps in a trust
+#: region, bounds by reflection), for a polish from an optimum, where IPOPT gains little
+#: per iteration (the joint fit's second pass of animal 9: one Gauss–Newton step reached a
+#: lower cost than IPOPT's five iterations; docs/identification.md §5).
+SOLVERS = ("ipopt", "trf")
+#: TRF's stop: the last step lowered the cost by less than TRF_FTOL of it (with the model's
+#: prediction in agreement). With ~75 000 residuals, 1e-7 of the cost is a step of ~0.1
+#: standard errors in the worst-determined direction.
+TRF_FTOL = 1e-7
+#: TRF statuses (scipy's codes) by our names; 0 (evaluations exhausted) is a failure
+TRF_STATUS = {1: "Converged_Gradient", 2: "Converged_Cost", 3: "Converged_Step",
+              4: "Converged_Cost_Step", 0: "Maximum_Evaluations_Exceeded"}
+#: TRF's budget of cost evaluations per start
+TRF_MAX_NFEV = 20
 
 #: Our own stop for a least-squares cost that no longer decreases (IPOPT's acceptable-level
 #: test uses an absolute change in f for f < 1: far too strict for the dynamic cost, where
@@ -269,6 +287,7 @@ class LeastSquaresProblem:
     samples_per_step : the collocation sensitivity passes step over up to this many
         samples where the motion is slow (``Simulator``'s option of that name; 1: one
         step per sample).
+    solver : "ipopt" (default) or "trf" (:data:`SOLVERS`: a polish from an optimum).
     """
 
     label: str
@@ -284,8 +303,12 @@ class LeastSquaresProblem:
     sens_groups: tuple[tuple[str, ...], ...] = ()
     dxi: float = DEFAULT_DXI
     samples_per_step: int = 1
+    solver: str = "ipopt"
 
     def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"{self.label}: solver {self.solver!r}: expected one of "
+                             f"{', '.join(SOLVERS)}")
         if not (np.isfinite(self.dxi) and self.dxi > 0):
             raise ValueError(f"{self.label}: dxi = {self.dxi!r}: expected a positive grid "
                              "spacing in units of h")
@@ -342,6 +365,8 @@ class LeastSquaresProblem:
             h.update(f"dxi {self.dxi!r}".encode())
         if self.samples_per_step != 1:   # (likewise)
             h.update(f"samples per step {int(self.samples_per_step)}".encode())
+        if self.solver != "ipopt":       # (likewise)
+            h.update(f"solver {self.solver} ftol {TRF_FTOL!r} max_nfev {TRF_MAX_NFEV}".encode())
         return h.hexdigest()[:20]
 
     @property
@@ -761,7 +786,10 @@ class _Printer:
 
 def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int = 1, *,
                 progress: bool = False, stream=None) -> StartResult:
-    """Run IPOPT from ``z0``; never raises for a failed simulation or solve."""
+    """Run IPOPT (or TRF, ``problem.solver``) from ``z0``; never raises for a failed
+    simulation or solve."""
+    if problem.solver == "trf":
+        return _solve_trf(problem, z0, index, n_starts, progress=progress, stream=stream)
     t0 = time.perf_counter()
     space = problem.space
     z0 = np.clip(np.asarray(z0, dtype=float).ravel(), space.z_lower, space.z_upper)
@@ -808,6 +836,69 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
                        eval_time=ev.stats["eval_time"], sim_time=ev.stats["sim_time"],
                        message=message, history=list(it.history), interrupted=interrupted,
                        n_value=ev.stats["n_value"])
+
+
+def _solve_trf(problem: LeastSquaresProblem, z0, index: int, n_starts: int, *,
+               progress: bool, stream) -> StartResult:
+    """:func:`solve_start` with ``scipy.optimize.least_squares`` (method "trf"). A trial
+    point whose simulation fails gets an infinite residual, which TRF answers by shrinking
+    its trust region; a failed Jacobian ends the start as failed."""
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    space = problem.space
+    z0 = np.clip(np.asarray(z0, dtype=float).ravel(), space.z_lower, space.z_upper)
+    ev = Evaluator(problem)
+    printer = _Printer(problem.label, index, n_starts, progress, stream)
+    history: list[float] = []
+    n_res = []
+
+    def fun(z):
+        e = ev(z, jacobian=False)
+        if e.ok:
+            n_res[:] = [e.r.size]
+            return e.r
+        if not n_res:                 # (the start itself: nothing to compare with)
+            raise SimulationError(e.message)
+        return np.full(n_res[0], np.inf)
+
+    def jac(z):
+        e = ev(z)
+        if not e.ok:
+            raise SimulationError(e.message)
+        printer(len(history), e.cost)
+        history.append(e.cost)
+        return e.J
+
+    message, status = "", "Error_In_Evaluation"
+    z = z0
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sol = least_squares(fun, z0, jac=jac, bounds=(space.z_lower, space.z_upper),
+                                method="trf", ftol=TRF_FTOL, x_scale=1.0,
+                                max_nfev=TRF_MAX_NFEV)
+        z, message = np.asarray(sol.x), sol.message
+        status = TRF_STATUS.get(sol.status, f"TRF_{sol.status}")
+    except KeyboardInterrupt:
+        raise
+    except (SimulationError, ValueError) as e:
+        message = _last_line(e)
+    last = ev(z, jacobian=False)
+    if not last.ok:
+        message = message or last.message
+        if status in SUCCESS + ACCEPTABLE:
+            status = "Failed_Final_Evaluation"
+    success = status in SUCCESS
+    accepted = success or status in ACCEPTABLE
+    return StartResult(index=index, start=space.from_z(z0), values=space.from_z(z),
+                       cost=last.cost, rmse=math.sqrt(2 * last.cost) if last.ok else math.nan,
+                       status=status, success=success, accepted=accepted,
+                       flagged=accepted and not success, iterations=len(history),
+                       n_eval=ev.stats["n_eval"], n_failed_eval=ev.stats["n_failed"],
+                       n_fd=ev.stats["n_fd"], wall_time=time.perf_counter() - t0,
+                       eval_time=ev.stats["eval_time"], sim_time=ev.stats["sim_time"],
+                       message=message, history=history, n_value=ev.stats["n_value"])
 
 
 def _last_line(e: Exception) -> str:

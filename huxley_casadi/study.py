@@ -107,6 +107,8 @@ class StudyOptions:
         animal (docs/identification.md).
     joint_dxi : grid spacing [h] of the joint fit's second pass (``identify --joint-dxi``;
         None or 0 skips it).
+    refine_solver : with ``joint``, the solver of its second pass (``identify
+        --refine-solver``).
     """
 
     data: str | None = None
@@ -126,6 +128,7 @@ class StudyOptions:
     samples_per_step: int = 1
     joint: bool = False
     joint_dxi: float | None = JOINT_REFINED_DXI
+    refine_solver: str = "ipopt"
 
     def resolved(self) -> "StudyOptions":
         """The options with the mode's defaults filled in, checked (:class:`UserError`)."""
@@ -145,6 +148,8 @@ class StudyOptions:
             raise UserError(f"--joint with --max-rounds {o.max_rounds}: the joint fit follows "
                             "round 2's stage 1, so it needs at least 2 rounds")
         check_joint_dxi(o.joint_dxi)
+        if o.refine_solver not in ("ipopt", "trf"):
+            raise UserError(f"--refine-solver {o.refine_solver}: expected ipopt or trf")
         return o
 
 
@@ -293,7 +298,8 @@ def _ident_options(spec: dict) -> dict:
                 max_rounds=spec["max_rounds"], max_iter=spec["max_iter"],
                 samples_per_step=spec.get("samples_per_step", 1),
                 joint=spec.get("joint", False),
-                joint_dxi=spec.get("joint_dxi", JOINT_REFINED_DXI))
+                joint_dxi=spec.get("joint_dxi", JOINT_REFINED_DXI),
+                refine_solver=spec.get("refine_solver", "ipopt"))
 
 
 def _joint_wanted(spec: dict) -> tuple[bool, float | None]:
@@ -319,7 +325,12 @@ def _ident_done(path: Path, spec: dict) -> bool:
         return False
     if o.get("samples_per_step", 1) != spec.get("samples_per_step", 1):
         return False
-    if (bool(o.get("joint", False)), o.get("joint_dxi")) != _joint_wanted(spec):
+    joint, joint_dxi = _joint_wanted(spec)
+    if (bool(o.get("joint", False)), o.get("joint_dxi")) != (joint, joint_dxi):
+        return False
+    # (as identify_animal records it: only when the second pass is made)
+    solver = spec.get("refine_solver", "ipopt") if joint_dxi is not None else "ipopt"
+    if o.get("refine_solver", "ipopt") != solver:
         return False
     ipopt = o.get("ipopt") or {}
     return ipopt.get("max_iter") == spec["max_iter"]
@@ -591,7 +602,7 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
                   max_iter=o.max_iter, fresh=o.fresh, truth=has_truth,
                   sim_method=o.sim_method, workers=1,
                   samples_per_step=o.samples_per_step, joint=o.joint,
-                  joint_dxi=o.joint_dxi) for k in ids]
+                  joint_dxi=o.joint_dxi, refine_solver=o.refine_solver) for k in ids]
     # one animal alone: its starts may use the workers instead
     if len(specs) == 1 and not o.scheduler:
         specs[0]["workers"] = o.workers

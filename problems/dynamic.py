@@ -237,7 +237,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                     static_rtol: float = 1e-3, prior: dict | None = None,
                     free_F_max: bool = True, joint: bool = False,
                     joint_dxi: float | None = JOINT_REFINED_DXI, ipopt: dict | None = None,
-                    progress: bool = False, stream=None, samples_per_step: int = 1) -> AnimalFit:
+                    progress: bool = False, stream=None, samples_per_step: int = 1,
+                    refine_solver: str = "ipopt") -> AnimalFit:
     """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
 
     Parameters
@@ -263,6 +264,9 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     samples_per_step : stage 2's sensitivity passes step over up to this many samples
         where that keeps the force within ``simulation.MERGE_FORCE_TOL`` (stage 1 and the
         joint fit step once per sample). See docs/numerics.md.
+    refine_solver : the solver of the joint fit's refinement pass: "ipopt" or "trf"
+        (Gauss–Newton in a trust region, ``identification.SOLVERS``; it takes the step
+        from the first pass's optimum whole).
     """
     t0 = time.perf_counter()
     base = base or Parameters()
@@ -277,6 +281,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         opts["joint_dxi"] = joint_dxi
     if samples_per_step != 1:      # (likewise)
         opts["samples_per_step"] = int(samples_per_step)
+    if joint_dxi is not None and refine_solver != "ipopt":     # (likewise)
+        opts["refine_solver"] = refine_solver
     rounds: list[dict] = []
     static_vals = None      # the static values the last stage 2 assumed
     sfit = dfit = None
@@ -317,13 +323,13 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         from . import joint as joint_problem      # (it builds on this module)
 
         start_params, start_values = sfit.params.replace(**dyn), None
-        passes = [(DEFAULT_DXI, "joint", dict(ipopt or {}))]
+        passes = [(DEFAULT_DXI, "joint", dict(ipopt or {}), "ipopt")]
         if joint_dxi is not None:
             passes.append((joint_dxi, f"joint, grid {joint_dxi:g} h",
-                           {**JOINT_REFINED_IPOPT, **(ipopt or {})}))
-        for dxi, stage, opt in passes:
+                           {**JOINT_REFINED_IPOPT, **(ipopt or {})}, refine_solver))
+        for dxi, stage, opt, solver in passes:
             jp = joint_problem.prepare(trials, fibre_length_rest, start_params, animal=animal,
-                                       ipopt=opt, dxi=dxi)
+                                       ipopt=opt, dxi=dxi, solver=solver)
             jfit = fit(jp, joint_problem.starts(jp, start_values), **kw)
             fits.append(jfit)
             rmse_rel, static_rmse = joint_problem.split_rmse(jp, jfit)

@@ -30,11 +30,13 @@ first tenth of the way; at Δξ = 0.025 h it was a smooth parabola (second diffe
 0.29–0.39e-6, a quadratic fits within 3.4e-8), with its minimum 57 % of the way to the
 truth (docs/identification.md §5). The first pass
 brings the fit into that well cheaply; the refined pass (two more compiles of the
-sensitivity steps, ~10 min and 4.5 GB of memory for gcc each on first use; about 2.5×
-the cost per evaluation) finishes it. It starts at an optimum, where the gradient of
-IPOPT's default barrier outweighs the cost's, so it runs with a small fixed barrier
-(``problems.dynamic.JOINT_REFINED_IPOPT``): with the default one animal 2's RMSE_rel rose
-0.3028 → 0.3036 → 0.3041 % over its first iterations.
+sensitivity steps, ~10 min and 4.5 GB of memory for gcc each on first use; 5–6× the
+cost per evaluation with sensitivities, docs/numerics.md) finishes it. It starts at an
+optimum, where the gradient of IPOPT's default barrier outweighs the cost's, so it runs
+with a small fixed barrier (``problems.dynamic.JOINT_REFINED_IPOPT``): with the default one
+animal 2's RMSE_rel rose 0.3028 → 0.3036 → 0.3041 % over its first iterations. Or it runs
+by trust-region least squares (``solver="trf"``, ``identify --refine-solver trf``), which
+takes the Gauss–Newton steps whole (docs/identification.md §5).
 
 Status (experimental, 2026-12-16): on noise-free data (tests/test_identification.py, 3
 dynamic + 4 force–length trials of animal 1), from the kind of point the alternation left
@@ -70,7 +72,7 @@ REFINED_DXI = dynamic_problem.JOINT_REFINED_DXI
 
 def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters, *,
             animal="?", ipopt: dict | None = None, bounds: dict | None = None,
-            dxi: float = DEFAULT_DXI) -> LeastSquaresProblem:
+            dxi: float = DEFAULT_DXI, solver: str = "ipopt") -> LeastSquaresProblem:
     """The joint problem of one animal.
 
     Parameters
@@ -84,6 +86,7 @@ def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters,
         are stage 1's (:func:`problems.static.bounds`).
     dxi : bond-length grid spacing [h] of the simulations (default: the library's; the
         refinement pass uses ``DEFAULT_DXI / 2``, see :data:`REFINED_DXI`).
+    solver : "ipopt" or "trf" (``identification.SOLVERS``).
     """
     where = f"animal {animal}"
     dyn = dynamic_problem.dynamic_trials(trials, where)
@@ -106,7 +109,7 @@ def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters,
                                sens_names=tuple(n for g in SENS_GROUPS for n in g),
                                sens_groups=SENS_GROUPS,
                                ties={"l_pee_slack": ("l_ce_opt", ratio)},
-                               ipopt=dict(ipopt or {}), dxi=float(dxi))
+                               ipopt=dict(ipopt or {}), dxi=float(dxi), solver=solver)
 
 
 def starts(problem: LeastSquaresProblem, values: dict | None = None) -> np.ndarray:

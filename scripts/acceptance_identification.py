@@ -104,9 +104,10 @@ def judge(d: dict, P, floor: float) -> dict:
     return out
 
 
-def _used(results: dict, option: str) -> str:
-    """The value of an identification option over the results (from their provenance)."""
-    vals = sorted({str(d.get("provenance", {}).get("options", {}).get(option, "?"))
+def _used(results: dict, option: str, missing: str = "?") -> str:
+    """The value of an identification option over the results (from their provenance;
+    ``missing`` where a result does not record it)."""
+    vals = sorted({str(d.get("provenance", {}).get("options", {}).get(option, missing))
                    for d in results.values()})
     return "/".join(vals)
 
@@ -136,7 +137,8 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
          f"({_used(results, 'starts')} dynamic starts per animal, {_used(results, 'workers')} "
          f"worker process(es) per animal, F_max free in the first stage 2: "
          f"{_used(results, 'free_F_max')}; joint fit at the end: {_used(results, 'joint')}, "
-         f"its second pass on the grid of spacing (h): {_used(results, 'joint_dxi')}; "
+         f"its second pass on the grid of spacing (h): {_used(results, 'joint_dxi')}, "
+         f"solved by: {_used(results, 'refine_solver', 'ipopt')}; "
          f"huxley_casadi {hc.__version__}, model revision "
          f"{_used_prov(results, 'model_revision')}). Truth: the parameters recorded in the file's "
          "provenance. Criteria: dynamic RMSE_rel within 0.3 percentage points of the truth's "
@@ -234,6 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples-per-step", type=int, default=1, metavar="K",
                     help="identify --samples-per-step (stage 2's collocation steps over up "
                          "to K samples; default: %(default)s)")
+    ap.add_argument("--refine-solver", choices=("ipopt", "trf"), default="ipopt",
+                    help="identify --refine-solver (with --joint; default: %(default)s)")
     ap.add_argument("--report-only", action="store_true",
                     help="judge the results already in --out (animal_K.json) without "
                          "identifying anything; an animal without a result is an error")
@@ -267,6 +271,8 @@ def main(argv=None) -> int:
             extra = {} if args.joint_dxi is None else {"joint_dxi": args.joint_dxi}
             if args.samples_per_step != 1:
                 extra["samples_per_step"] = args.samples_per_step
+            if args.refine_solver != "ipopt":
+                extra["refine_solver"] = args.refine_solver
             d = identify(args.data, k, args.out, starts=args.starts, workers=args.workers,
                          seed=args.seed, joint=args.joint, progress=not args.quiet, **extra)
         timing[k] = 0.0 if args.report_only else time.perf_counter() - t0

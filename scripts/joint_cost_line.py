@@ -13,7 +13,10 @@ differences change sign) from a smooth well (constant second differences), which
 the joint fit ends with a pass on a finer grid (docs/identification.md §5).
 
 ``--pass 1`` takes the values of the joint fit's first pass (default grid), ``--pass 2``
-(default) those reported.
+(default) those reported. ``--result`` may also be an identification without the joint
+fit (its static and dynamic values are the line's start). ``--per-trial`` adds, for the
+first two grids, each trial's share: the range over the line of its cost difference
+between the grids (the trials whose discretisation error varies with the parameters).
 """
 from __future__ import annotations
 
@@ -40,6 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--dxi", default="0.05,0.025", help="grid spacings [h], comma-separated")
     ap.add_argument("--alphas", type=_alphas, default=_alphas("-0.2:1.2:0.1"),
                     help="points on the line: a list 0,0.5,1 or a range start:stop:step")
+    ap.add_argument("--per-trial", action="store_true",
+                    help="also rank the trials by how much their grid error varies on the line")
     ap.add_argument("--pass", dest="which", type=int, choices=(1, 2), default=2,
                     help="the joint pass whose values are the line's start (default: 2, "
                          "the reported values)")
@@ -58,16 +63,14 @@ def main(argv=None) -> int:
         return 1
     T = hc.Parameters.from_dict({n: v for n, v in prov["truth"][k].items()
                                  if n in hc.Parameters.NAMES})
-    joints = [r for r in d["rounds"] if str(r["stage"]).startswith("joint")]
-    if not joints:
-        print(f"{args.result}: no joint fit in the rounds (identify --joint)", file=sys.stderr)
-        return 1
-    fitted = joints[min(args.which, len(joints)) - 1]["values"]
+    joints = [r for r in d.get("rounds", []) if str(r["stage"]).startswith("joint")]
+    fitted = (joints[min(args.which, len(joints)) - 1]["values"] if joints
+              else {**d["static"], **d["dynamic"]})
     animal = next(a for kk, a in io.load_animals(args.data).items() if str(kk) == k)
     # the problem's base (its F_max normalises the residual) is the fitted point, as in a fit
     base = T.replace(**fitted)
     base = base.replace(l_pee_slack=base.l_ce_opt)
-    rows = {}
+    rows, per_trial = {}, {}
     for dxi in (float(x) for x in args.dxi.split(",")):
         pb = jp.prepare(animal.trials, animal.fibre_length_rest, base, animal=k, dxi=dxi)
         ev = Evaluator(pb)
@@ -75,7 +78,14 @@ def main(argv=None) -> int:
         z1 = np.asarray(pb.space.to_z({n: getattr(T, n) for n in pb.space.names}))
         for a in args.alphas:
             t0 = time.perf_counter()
-            rows.setdefault(a, {})[dxi] = c = ev.cost(z0 + a * (z1 - z0))
+            e = ev(z0 + a * (z1 - z0), jacobian=False)
+            if not e.ok:
+                print(f"dxi {dxi:g} h, alpha {a:+.3f}: {e.message}", file=sys.stderr)
+                return 2
+            rows.setdefault(a, {})[dxi] = c = e.cost
+            per_trial.setdefault(dxi, {})[a] = {
+                tr.name: 0.5 * float(np.sum(pb.residual.trial_residual(i, F) ** 2))
+                for i, (tr, F) in enumerate(zip(pb.trials, e.forces))}
             print(f"  dxi {dxi:g} h, alpha {a:+.3f}: cost {c:.10e} ({time.perf_counter() - t0:.1f} s)",
                   file=sys.stderr, flush=True)
     dxis = sorted({x for r in rows.values() for x in r}, reverse=True)
@@ -97,6 +107,20 @@ def main(argv=None) -> int:
             cells += [f"{c:.8e}", f"{(c - ref[x]) * 1e6:+.3f}",
                       "" if d2 is None else f"{d2:+.3f}"]
         print(f"| {a:+.2f} | " + " | ".join(cells) + " |")
+    if args.per_trial and len(dxis) >= 2:
+        ga, gb = dxis[:2]
+        print()
+        print(f"per trial: range over the line of cost(Δξ {ga:g} h) − cost(Δξ {gb:g} h) [1e-8], "
+              "largest first; Δ: the trial's cost change over the line on Δξ "
+              f"{gb:g} h [1e-8]")
+        print()
+        print("| trial | range of the difference | Δ |")
+        print("|---|---|---|")
+        names = list(per_trial[ga][al[0]])
+        diff = {n: [per_trial[ga][a][n] - per_trial[gb][a][n] for a in al] for n in names}
+        for n in sorted(names, key=lambda n: -np.ptp(diff[n])):
+            change = per_trial[gb][al[-1]][n] - per_trial[gb][al[0]][n]
+            print(f"| {n} | {np.ptp(diff[n]) * 1e8:.2f} | {change * 1e8:+.2f} |")
     return 0
 
 

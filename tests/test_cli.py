@@ -371,6 +371,37 @@ def test_study_bad_input_exits_1(work, capsys):
     assert rc == 1 and "--joint with --max-rounds 1" in one_line(err)
 
 
+def test_joint_cost_line_ranks_the_trials_by_their_grid_error(work, identified, tmp_path, capsys):
+    """scripts/joint_cost_line.py on an identification without the joint fit: the line
+    starts at its static and dynamic values, ends at the truth (where the cost is the
+    truth's), and --per-trial ranks every trial by the range of its cost difference
+    between the two grids (a coarse second grid here: its step compiles in seconds)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "joint_cost_line", ROOT / "scripts" / "joint_cost_line.py")
+    jcl = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(jcl)
+    d = dict(identified["d"][1])
+    d["static"] = {n: 1.02 * v for n, v in d["static"].items()}
+    path = tmp_path / "animal_1.json"
+    path.write_text(json.dumps(d))
+    capsys.readouterr()
+    assert jcl.main(["--result", str(path), "--data", str(work["data"]), "--dxi", "0.05,0.1",
+                     "--alphas", "0,0.5,1", "--per-trial"]) == 0
+    out = capsys.readouterr().out
+    rows = {ln.split(" | ")[0][2:]: ln for ln in out.splitlines() if ln.startswith("| ")}
+    c0, c1 = (float(rows[f"{a:+.2f}"].split(" | ")[1]) for a in (0.0, 1.0))
+    assert c1 < c0                           # the truth fits the data better than +2 %
+    names = [tr.name for tr in load_animals(work["data"])[1].trials
+             if tr.kind in ("force_length", "sinusoid", "force_frequency")]
+    ranked = [ln.split(" | ")[0][2:] for ln in out.splitlines()
+              if ln.startswith("| ") and ln.split(" | ")[0][2:] in names]
+    assert sorted(ranked) == sorted(names)
+    spans = [float(rows[n].split(" | ")[1]) for n in ranked]
+    assert spans == sorted(spans, reverse=True) and spans[0] > 0
+
+
 def test_acceptance_report_only_judges_finished_results(work, identified, tmp_path, capsys):
     """scripts/acceptance_identification.py --report-only: the truth written as results
     passes every criterion; the rounds (with the free F_max of the first stage 2) are in

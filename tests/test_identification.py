@@ -2,6 +2,7 @@
 starts, checkpoints, parallel starts, identifiability, and the scripts."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -414,6 +415,33 @@ def test_rounds_end_with_the_joint_fit_from_the_alternation(monkeypatch, truth, 
     assert r.params.f1 == pytest.approx(first["f1"], rel=1e-12)
 
 
+def test_the_joint_fits_second_pass_runs_with_the_refinement_solver(monkeypatch, truth, dyn_trials):
+    """refine_solver: the joint fit's second pass runs with that solver (its first pass and
+    the stages with IPOPT), recorded in the options only when the second pass is made."""
+    T = truth
+    geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
+    dyn_r1 = {n: 1.1 * getattr(T, n) for n in hc.DYNAMIC}
+    r2 = {**geo, "F_max": 1.01 * T.F_max}
+    first = {n: 1.01 * getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}
+    final = {n: getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}
+
+    def run(**kw):
+        fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
+                        dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, first, final])
+        monkeypatch.setattr(dynamic_problem, "fit", fake)
+        r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                                            max_rounds=4, joint=True, **kw)
+        return fake, r
+
+    fake, r = run(refine_solver="trf")
+    assert [p.solver for p in fake.problems] == ["ipopt"] * 4 + ["trf"]
+    assert r.options["refine_solver"] == "trf"
+    assert fake.problems[4].key != run()[0].problems[4].key
+    fake, r = run(refine_solver="trf", joint_dxi=None)       # no second pass: nothing to solve
+    assert [p.solver for p in fake.problems] == ["ipopt"] * 4 and "refine_solver" not in r.options
+    assert "refine_solver" not in run()[1].options
+
+
 def test_problem_grid_spacing_reaches_the_simulators(monkeypatch, truth, dyn_trials, fl_trials):
     """A problem's dxi selects simulators on that grid (not the process's default ones),
     and a bad spacing is refused naming the problem."""
@@ -487,6 +515,36 @@ def test_a_stalled_start_is_accepted_flagged_and_says_why(monkeypatch, dyn_probl
     assert r.status == "Stalled_Cost" and r.accepted and r.flagged and not r.success
     assert r.iterations == 2 and "over the last 2 iterations" in r.message
     assert np.isfinite(r.cost)
+
+
+def test_trf_polish_recovers_the_truth_and_reports_its_status(dyn_problem, near_truth_fit, truth):
+    """The least-squares polish (solver "trf"): from 5 % off the truth on noise-free data
+    it reaches the optimum IPOPT found (the truth), with a converged status, its own
+    checkpoint key, and the cost history of its Jacobian evaluations."""
+    ipopt, z_true = near_truth_fit
+    pb = dataclasses.replace(dyn_problem, solver="trf")
+    assert pb.key != dyn_problem.key
+    z0 = z_true + np.log([1.05, 0.95, 1.05, 0.95, 1.05, 1.05])
+    r = idf.solve_start(pb, z0)
+    assert r.status in idf.SUCCESS and r.success and not r.flagged, (r.status, r.message)
+    assert r.rmse < 1e-4
+    for n in hc.DYNAMIC:
+        assert r.values[n] == pytest.approx(getattr(truth, n), rel=1e-3), n
+        assert r.values[n] == pytest.approx(ipopt.values[n], rel=1e-3), n
+    assert r.iterations == len(r.history) == r.n_eval >= 2
+    assert r.history[-1] < 1e-3 * r.history[0]
+    with pytest.raises(ValueError, match="animal test dynamic.*solver 'newton'"):
+        dataclasses.replace(dyn_problem, solver="newton")
+
+
+def test_a_trf_start_that_cannot_be_simulated_fails_without_raising(monkeypatch, dyn_problem,
+                                                                    near_truth_fit):
+    _failing_above(monkeypatch, 1000.0)
+    z0 = near_truth_fit[1].copy()
+    z0[0] = np.log(3000.0)                     # every simulation fails here
+    r = idf.solve_start(dataclasses.replace(dyn_problem, solver="trf"), z0)
+    assert r.failed and not r.accepted and r.status == "Error_In_Evaluation"
+    assert "injected failure" in r.message and math.isnan(r.cost)
 
 
 def test_a_failed_start_is_reported_and_does_not_spoil_the_result(monkeypatch, truth, dyn_problem,

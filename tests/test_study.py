@@ -150,6 +150,35 @@ def test_identification_with_other_joint_options_is_redone(tmp_path):
     assert (o["joint"], o["joint_dxi"]) == (True, 0.0125)
 
 
+def test_identification_with_another_refinement_solver_is_redone(tmp_path):
+    """--refine-solver takes part in the resume check as the identification records it:
+    only where it applies (the joint fit's second pass)."""
+    path = tmp_path / "animal_1.json"
+    spec = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, seed=0, max_iter=None,
+                joint=True)
+    opts = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, ipopt={}, joint=True,
+                joint_dxi=0.025)
+
+    def write(**o):
+        path.write_text(json.dumps({"provenance": {"options": {**opts, **o},
+                                                   "seeds": {"static": 0}}}))
+
+    write()
+    assert study._ident_done(path, spec)
+    assert not study._ident_done(path, {**spec, "refine_solver": "trf"})
+    write(refine_solver="trf")
+    assert study._ident_done(path, {**spec, "refine_solver": "trf"})
+    assert not study._ident_done(path, spec)
+    # without the second pass (or the joint fit) it does not apply, nor is it recorded
+    opts.update(joint_dxi=None)
+    write()
+    assert study._ident_done(path, {**spec, "joint_dxi": 0, "refine_solver": "trf"})
+    o = study._ident_options({**spec, "refine_solver": "trf"})
+    assert o["refine_solver"] == "trf"
+    with pytest.raises(UserError, match="--refine-solver newton"):
+        study.StudyOptions(data="d.h5", refine_solver="newton").resolved()
+
+
 # -- a finished study and its report ------------------------------------------------------------
 def test_study_runs_every_stage(done):
     assert done["rc"] == 0

@@ -59,6 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --joint: grid spacing [h] of the joint fit's second pass, from "
                         "the first pass's optimum on the default grid; 0 skips it "
                         "(default: %(default)s)")
+    p.add_argument("--refine-solver", choices=("ipopt", "trf"), default="ipopt",
+                   help="with --joint: solver of the joint fit's second pass: IPOPT, or "
+                        "scipy's trust-region least squares (Gauss-Newton steps; "
+                        "default: %(default)s)")
     p.add_argument("--samples-per-step", type=int, default=1, metavar="K",
                    help="stage 2: collocation steps over up to K samples where the force "
                         "stays within 2e-4 F_max of one step per sample (faster fits; "
@@ -103,7 +107,7 @@ def check_joint_dxi(joint_dxi) -> None:
 def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
              seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
              free_F_max=True, joint=False, joint_dxi=JOINT_REFINED_DXI, progress=True,
-             stream=None, samples_per_step=1) -> dict:
+             stream=None, samples_per_step=1, refine_solver="ipopt") -> dict:
     """Identify one animal of the recording ``data`` and write the result files in ``out``.
 
     Returns the result dict (the content of ``animal_K.json``).
@@ -146,7 +150,7 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
         n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
         checkpoint=ckpt, max_rounds=max_rounds, static_rtol=static_rtol, ipopt=ipopt,
         free_F_max=free_F_max, joint=joint, joint_dxi=joint_dxi or None, progress=progress,
-        stream=stream, samples_per_step=samples_per_step)
+        stream=stream, samples_per_step=samples_per_step, refine_solver=refine_solver)
     d = res.to_dict()
     d["provenance"] = provenance(
         dict(data=str(data), animal=str(a.id), starts=starts, static_starts=static_starts,
@@ -154,6 +158,7 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
              static_rtol=static_rtol, free_F_max=res.options["free_F_max"],
              joint=res.options["joint"], joint_dxi=res.options.get("joint_dxi"), ipopt=ipopt,
              samples_per_step=samples_per_step,
+             **{k: res.options[k] for k in ("refine_solver",) if k in res.options},
              start_method="sobol (scrambled)",
              simulation_method="collocation"),
         seeds=dict(static=seed, dynamic=seed + 1), wall_time=time.perf_counter() - t0,
@@ -202,7 +207,7 @@ def run(args) -> int:
              seed=args.seed, max_rounds=args.max_rounds, static_rtol=args.static_rtol,
              max_iter=args.max_iter, fresh=args.fresh, free_F_max=not args.fixed_fmax,
              joint=args.joint, joint_dxi=args.joint_dxi, progress=not args.quiet,
-             samples_per_step=args.samples_per_step)
+             samples_per_step=args.samples_per_step, refine_solver=args.refine_solver)
     return 0
 
 

@@ -78,6 +78,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint-dxi", type=float, default=JOINT_REFINED_DXI, metavar="DXI",
                    help="with --joint: grid spacing [h] of the joint fit's second pass "
                         "(default: %(default)g; 0 skips it)")
+    p.add_argument("--refine-solver", choices=("ipopt", "trf"), default="ipopt",
+                   help="with --joint: solver of the joint fit's second pass "
+                        "(identify --refine-solver; default: %(default)s)")
     p.add_argument("--fresh", action="store_true",
                    help="redo every stage, ignoring earlier results and checkpoints in DIR "
                         "(default: resume)")
@@ -109,7 +112,8 @@ def options_from_args(args):
                         max_rounds=args.max_rounds, max_iter=args.max_iter, seed=args.seed,
                         workers=args.workers, scheduler=args.scheduler, fresh=args.fresh,
                         report_only=args.report_only, samples_per_step=args.samples_per_step,
-                        joint=args.joint, joint_dxi=args.joint_dxi)
+                        joint=args.joint, joint_dxi=args.joint_dxi,
+                        refine_solver=args.refine_solver)
 
 
 def run(args) -> int:
