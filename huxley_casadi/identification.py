@@ -819,22 +819,31 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
             interrupted = True
     if ev.interrupted:
         raise KeyboardInterrupt
+    return _start_result(ev, index, z0, z, status, message, iters, it.history, t0,
+                         interrupted=interrupted)
+
+
+def _start_result(ev: Evaluator, index: int, z0, z, status: str, message: str,
+                  iterations: int, history, t0: float, interrupted: bool = False) -> StartResult:
+    """The :class:`StartResult` of a solve that ended at ``z`` with ``status``: the cost
+    from a last evaluation there (a failed one turns a converged status into
+    ``Failed_Final_Evaluation``), the evaluator's counts, the wall time since ``t0``."""
+    space = ev.problem.space
     last = ev(z, jacobian=False)
-    if not last.ok and not message:
-        message = last.message
-    if not last.ok and status in SUCCESS + ACCEPTABLE:
-        status = "Failed_Final_Evaluation"
+    if not last.ok:
+        message = message or last.message
+        if status in SUCCESS + ACCEPTABLE:
+            status = "Failed_Final_Evaluation"
     success = status in SUCCESS
     accepted = success or status in ACCEPTABLE
-    values = space.from_z(z)
-    rmse = math.sqrt(2 * last.cost) if last.ok else math.nan
-    return StartResult(index=index, start=space.from_z(z0), values=values, cost=last.cost,
-                       rmse=rmse, status=status, success=success, accepted=accepted,
-                       flagged=accepted and not success, iterations=iters,
+    return StartResult(index=index, start=space.from_z(z0), values=space.from_z(z),
+                       cost=last.cost, rmse=math.sqrt(2 * last.cost) if last.ok else math.nan,
+                       status=status, success=success, accepted=accepted,
+                       flagged=accepted and not success, iterations=iterations,
                        n_eval=ev.stats["n_eval"], n_failed_eval=ev.stats["n_failed"],
                        n_fd=ev.stats["n_fd"], wall_time=time.perf_counter() - t0,
                        eval_time=ev.stats["eval_time"], sim_time=ev.stats["sim_time"],
-                       message=message, history=list(it.history), interrupted=interrupted,
+                       message=message, history=list(history), interrupted=interrupted,
                        n_value=ev.stats["n_value"])
 
 
@@ -884,21 +893,7 @@ def _solve_trf(problem: LeastSquaresProblem, z0, index: int, n_starts: int, *,
         raise
     except (SimulationError, ValueError) as e:
         message = _last_line(e)
-    last = ev(z, jacobian=False)
-    if not last.ok:
-        message = message or last.message
-        if status in SUCCESS + ACCEPTABLE:
-            status = "Failed_Final_Evaluation"
-    success = status in SUCCESS
-    accepted = success or status in ACCEPTABLE
-    return StartResult(index=index, start=space.from_z(z0), values=space.from_z(z),
-                       cost=last.cost, rmse=math.sqrt(2 * last.cost) if last.ok else math.nan,
-                       status=status, success=success, accepted=accepted,
-                       flagged=accepted and not success, iterations=len(history),
-                       n_eval=ev.stats["n_eval"], n_failed_eval=ev.stats["n_failed"],
-                       n_fd=ev.stats["n_fd"], wall_time=time.perf_counter() - t0,
-                       eval_time=ev.stats["eval_time"], sim_time=ev.stats["sim_time"],
-                       message=message, history=history, n_value=ev.stats["n_value"])
+    return _start_result(ev, index, z0, z, status, message, len(history), history, t0)
 
 
 def _last_line(e: Exception) -> str:

@@ -47,7 +47,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .commands.identify import JOINT_REFINED_DXI, check_joint_dxi
+from .commands.identify import JOINT_REFINED_DXI, REFINE_SOLVERS, check_joint_dxi
 from .errors import SolverFailure, UserError
 from .io import file_sha256
 
@@ -148,8 +148,9 @@ class StudyOptions:
             raise UserError(f"--joint with --max-rounds {o.max_rounds}: the joint fit follows "
                             "round 2's stage 1, so it needs at least 2 rounds")
         check_joint_dxi(o.joint_dxi)
-        if o.refine_solver not in ("ipopt", "trf"):
-            raise UserError(f"--refine-solver {o.refine_solver}: expected ipopt or trf")
+        if o.refine_solver not in REFINE_SOLVERS:
+            raise UserError(f"--refine-solver {o.refine_solver}: expected "
+                            f"{' or '.join(REFINE_SOLVERS)}")
         return o
 
 

@@ -19,6 +19,7 @@ truth's before and after. Needs virtual data (the truth in the file's provenance
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import warnings
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
                         ("g2 at the truth", fit.replace(g2=truth["g2"]))):
         pb = static.prepare(animal.trials, animal.fibre_length_rest, base, animal=k)
         for dxi in (float(v) for v in args.dxi.split(",")):
-            ev = idf.Evaluator(idf.LeastSquaresProblem(**{**pb.__dict__, "dxi": dxi}))
+            ev = idf.Evaluator(dataclasses.replace(pb, dxi=dxi))
             z0 = pb.space.to_z({n: res["static"][n] for n in names})
             z1 = pb.space.to_z({n: truth[n] for n in names})
             with warnings.catch_warnings():
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
                   flush=True)
     if args.fit:
         pb = static.prepare(animal.trials, animal.fibre_length_rest, fit, animal=k)
-        pb = idf.LeastSquaresProblem(**{**pb.__dict__, "dxi": args.fit})
+        pb = dataclasses.replace(pb, dxi=args.fit)
         z0 = pb.space.to_z({n: res["static"][n] for n in names})
         r = idf.solve_start(pb, z0, 0, 1, progress=True, stream=sys.stderr)
         rel = lambda d: ", ".join(f"{n} {100 * (d[n] / truth[n] - 1):+.2f} %" for n in names)  # noqa: E731

@@ -177,6 +177,10 @@ def test_identification_with_another_refinement_solver_is_redone(tmp_path):
     assert o["refine_solver"] == "trf"
     with pytest.raises(UserError, match="--refine-solver newton"):
         study.StudyOptions(data="d.h5", refine_solver="newton").resolved()
+    # the command line's list (kept free of CasADi imports) is the library's
+    from huxley_casadi.commands.identify import REFINE_SOLVERS
+    from huxley_casadi.identification import SOLVERS
+    assert REFINE_SOLVERS == SOLVERS
 
 
 # -- a finished study and its report ------------------------------------------------------------

@@ -18,6 +18,8 @@ from ..grid import DEFAULT_DXI
 #: the joint fit's second pass is on the grid of half the default spacing (the value of
 #: problems.dynamic.JOINT_REFINED_DXI, which this light module does not import)
 JOINT_REFINED_DXI = DEFAULT_DXI / 2
+#: the solvers of that pass (``identification.SOLVERS``, likewise not imported here)
+REFINE_SOLVERS = ("ipopt", "trf")
 
 STATIC_UNITS = {"F_max": "N", "l_ce_opt": "m", "l_see_slack": "m", "eps_pee": "1"}
 DYNAMIC_UNITS = {"f1": "1/s", "g2": "1/s", "g3": "1/s", "tau_act": "s", "tau_deact": "s",
@@ -59,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --joint: grid spacing [h] of the joint fit's second pass, from "
                         "the first pass's optimum on the default grid; 0 skips it "
                         "(default: %(default)s)")
-    p.add_argument("--refine-solver", choices=("ipopt", "trf"), default="ipopt",
+    p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
                    help="with --joint: solver of the joint fit's second pass: IPOPT, or "
                         "scipy's trust-region least squares (Gauss-Newton steps; "
                         "default: %(default)s)")

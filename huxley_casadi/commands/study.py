@@ -26,7 +26,7 @@ def _animals(s: str) -> tuple:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..study import FULL, QUICK
-    from .identify import JOINT_REFINED_DXI
+    from .identify import JOINT_REFINED_DXI, REFINE_SOLVERS
 
     p.add_argument("--data", metavar="FILE",
                    help="HDF5 recording (docs/data_format.md), e.g. data/virtual_lab.h5 "
@@ -78,7 +78,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint-dxi", type=float, default=JOINT_REFINED_DXI, metavar="DXI",
                    help="with --joint: grid spacing [h] of the joint fit's second pass "
                         "(default: %(default)g; 0 skips it)")
-    p.add_argument("--refine-solver", choices=("ipopt", "trf"), default="ipopt",
+    p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
                    help="with --joint: solver of the joint fit's second pass "
                         "(identify --refine-solver; default: %(default)s)")
     p.add_argument("--fresh", action="store_true",
