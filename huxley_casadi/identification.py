@@ -410,10 +410,22 @@ def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None 
     return sim
 
 
+def fresh_force(tr: Trial, params: Parameters, method: str = "collocation",
+                dxi: float = DEFAULT_DXI) -> np.ndarray:
+    """F_SEE of ``params`` on ``tr`` [N] from a new :class:`Simulator`, not the process's
+    (:func:`simulator`): a re-used one keeps the substeps that earlier parameter values
+    needed, so a reported number (a check, a cross-validation entry, the truth's noise
+    floor) would depend on what the process ran before — by 6e-7 of the truth's RMSE_rel
+    on the test data after a few far-off points (test). A new Simulator costs no compile
+    (its steps are shared); it refines only for ``params``."""
+    return Simulator(tr, method, pulse_width=params.pulse_width, dxi=dxi).run(params).force
+
+
 def clear_simulators() -> None:
     """Forget this process's simulators. A :class:`Simulator` keeps the substeps and the
     Newton tier it needed (its discretisation only refines), so results depend on what
-    it simulated before; clearing makes a run repeat another process's exactly."""
+    it simulated before; clearing makes a run repeat another process's exactly. Reported
+    numbers use :func:`fresh_force` instead."""
     _SIMULATORS.clear()
 
 

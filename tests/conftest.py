@@ -1,6 +1,8 @@
 """Shared trial factories for the tests (2 kHz sampling as in EXPERIMENT.md)."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -35,16 +37,29 @@ def isometric_trial(params: hc.Parameters, offset=0.0, rate=100.0, train=0.3, re
                     name=name or f"iso_{offset * 1e3:+.2f}mm_{rate:g}Hz")
 
 
+#: the grid of the tests that need a sensitivity step of their own (not the default grid's
+#: two of the fits): gcc -O1 compiles a 7-parameter step on this 66-point window in ≈ 1.5
+#: min, on the default 131-point one in ≈ 6 min (measured on a cold cache)
+COARSE_DXI = 0.1
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_steps():
-    """On a cold compile cache (a new machine, CI): the default grid's steps that most tests
-    load, compiled side by side once at the start (gcc takes minutes for each sensitivity
-    step, and the serial suite would wait for them one after another). A warm cache costs
-    nothing here (the recipes are recorded)."""
-    from huxley_casadi.simulation import precompile
+    """On a cold compile cache (a new machine, CI): the steps that the tests load, compiled
+    side by side once at the start (gcc takes minutes for each sensitivity step, and the
+    suite would otherwise wait for them one after another): the default grid's of the
+    static and dynamic fits, and the free-F_max one on :data:`COARSE_DXI`. A warm cache
+    costs nothing here (the recipes are recorded). Under pytest-xdist only the first
+    worker compiles them here; the others start on their tests, and a step still being
+    compiled is waited for (one compiler per step: the cache's locks)."""
+    if os.environ.get("PYTEST_XDIST_WORKER", "gw0") != "gw0":
+        return
+    from huxley_casadi.jit import compile_many
+    from huxley_casadi.simulation import step_recipes
     from problems import dynamic, static
 
-    precompile((dynamic.SENS_NAMES, static.SENS_NAMES))
+    compile_many(step_recipes((dynamic.SENS_NAMES, static.SENS_NAMES))
+                 + step_recipes((dynamic.SENS_NAMES_F_MAX,), COARSE_DXI))
 
 
 @pytest.fixture(scope="session")

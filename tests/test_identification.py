@@ -21,19 +21,20 @@ from problems import dynamic as dynamic_problem
 from problems import joint as joint_problem
 from problems import static as static_problem
 
-from conftest import isometric_trial, sinusoid_trial
+from conftest import COARSE_DXI, isometric_trial, sinusoid_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 NOISE = 0.003          # force noise SD as a fraction of F_max (EXPERIMENT.md)
 
 
-def _measured(P, trials, noise=0.0, seed=0, kind=None):
-    """The trials with forces simulated with P, plus seeded white noise of noise·F_max;
-    isometric trials get their offset from l_MTC,opt in ``meta`` (as recordings have)."""
+def _measured(P, trials, noise=0.0, seed=0, kind=None, dxi=idf.DEFAULT_DXI):
+    """The trials with forces simulated with P (on the grid of spacing ``dxi``), plus
+    seeded white noise of noise·F_max; isometric trials get their offset from l_MTC,opt in
+    ``meta`` (as recordings have)."""
     rng = np.random.default_rng(seed)
     out = []
     for tr in trials:
-        F = idf.simulator(tr, "collocation", P.pulse_width).run(P).force
+        F = idf.simulator(tr, "collocation", P.pulse_width, dxi).run(P).force
         F = F + rng.normal(0.0, noise * P.F_max, F.size) if noise else F
         meta = dict(tr.meta)
         if np.ptp(tr.l_mtc) == 0:
@@ -177,9 +178,13 @@ def test_static_fit_with_full_model_recovers_f_max_despite_unfused_plateau(truth
 def test_dynamic_fit_with_free_f_max_recovers_it_from_a_biased_static_estimate(truth, dyn_trials):
     """The first stage 2 of an animal fits F_max too (problems.dynamic, round 1): from a
     static estimate 8 % high (what the prior dynamics gave for animal 1) it returns the
-    truth, F_max included, on noise-free data."""
+    truth, F_max included, on noise-free data. On the grid of Δξ = COARSE_DXI (data and fit
+    alike): its 7-parameter sensitivity step compiles in a minute and a half, that of the
+    default grid in six (on a cold cache, as in CI; tests/conftest.py compiles it)."""
     base = truth.replace(F_max=1.08 * truth.F_max)
-    pb = dynamic_problem.prepare(dyn_trials, base, animal="test", free_F_max=True)
+    data = _measured(truth, dyn_trials, dxi=COARSE_DXI)
+    pb = dataclasses.replace(dynamic_problem.prepare(data, base, animal="test", free_F_max=True),
+                             dxi=COARSE_DXI)
     assert pb.space.names == hc.DYNAMIC + ("F_max",)
     assert pb.space.lower[-1] == pytest.approx(0.5 * base.F_max)
     assert "+ F_max" in pb.label

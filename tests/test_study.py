@@ -238,6 +238,36 @@ def test_checks_are_the_data_and_the_model(done, tiny):
                                                              rel=1e-9)
 
 
+def test_reported_numbers_do_not_depend_on_what_the_process_simulated_before(tiny):
+    """The checks' RMSE_rel and a cross-validation entry of the truth parameters are the
+    same after the process's re-used simulators were refined for far-off parameter values
+    (as a fit's trial points refine them) as in a fresh process. They were not: 6e-7 of
+    the RMSE_rel apart, which failed the rel-1e-9 check above under pytest-xdist."""
+    from huxley_casadi import identification as idf
+    from problems import crossval
+
+    t = read_provenance(tiny)["truth"]["1"]
+    P = hc.Parameters(**{n: float(t[n]) for n in hc.Parameters.NAMES})
+    trials = load_animals(tiny)[1].trials
+    idf.clear_simulators()
+    fresh = study.dynamic_rmse(P, trials, P.F_max)["rmse_rel"]
+    row, _ = crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])
+    # far-off values (a compliant SEE, fast activation) make the re-used simulators refine
+    far = P.replace(eps_see=4 * P.eps_see, tau_act=0.2 * P.tau_act)
+    sims = [idf.simulator(tr, "collocation", P.pulse_width)
+            for tr in trials if tr.kind in ("sinusoid", "force_frequency")]
+    before = [int(s.substeps.sum()) for s in sims]
+    for s in sims:
+        s.run(far)
+    assert any(int(s.substeps.sum()) > b for s, b in zip(sims, before))
+    assert study.dynamic_rmse(P, trials, P.F_max)["rmse_rel"] == pytest.approx(fresh, rel=1e-13)
+    row2, _ = crossval._row("1", trials, P, ["x", "1"],
+                            [{n: getattr(far, n) for n in DYNAMIC},
+                             {n: getattr(P, n) for n in DYNAMIC}])
+    assert row2[1] == pytest.approx(row[0], rel=1e-13) == fresh
+    idf.clear_simulators()
+
+
 def test_report_tables_hold_the_result_files(done):
     out = done["out"]
     t3 = _csv(out / "tables" / "table3_dynamic.csv")
