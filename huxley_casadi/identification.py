@@ -410,22 +410,27 @@ def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None 
     return sim
 
 
-def fresh_force(tr: Trial, params: Parameters, method: str = "collocation",
-                dxi: float = DEFAULT_DXI) -> np.ndarray:
-    """F_SEE of ``params`` on ``tr`` [N] from a new :class:`Simulator`, not the process's
-    (:func:`simulator`): a re-used one keeps the substeps that earlier parameter values
-    needed, so a reported number (a check, a cross-validation entry, the truth's noise
-    floor) would depend on what the process ran before — by 6e-7 of the truth's RMSE_rel
-    on the test data after a few far-off points (test). A new Simulator costs no compile
-    (its steps are shared); it refines only for ``params``."""
-    return Simulator(tr, method, pulse_width=params.pulse_width, dxi=dxi).run(params).force
+def fresh_simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None,
+                    dxi: float = DEFAULT_DXI) -> Simulator:
+    """A new :class:`Simulator` of ``tr``, with no history, for reported numbers (a model
+    check, the truth's noise floor, a row of the cross-validation matrix).
+
+    The process's re-used one (:func:`simulator`) keeps the substeps that earlier parameter
+    values needed, so a number reported from it would depend on what the process ran
+    before: by 6e-7 of the truth's RMSE_rel on the test data after a few far-off points
+    (test). The new one refines only for what it runs. It is built on the re-used one's
+    Trial, whose smoothing spline of the recorded length is computed once (up to 1 s per
+    trial), and loads the same compiled steps: building it costs ≈ 2 ms per trial, and
+    running it the refinement passes it redoes."""
+    trial = simulator(tr, method, pulse_width, dxi).trial
+    return Simulator(trial, method, pulse_width=pulse_width, dxi=dxi)
 
 
 def clear_simulators() -> None:
     """Forget this process's simulators. A :class:`Simulator` keeps the substeps and the
     Newton tier it needed (its discretisation only refines), so results depend on what
     it simulated before; clearing makes a run repeat another process's exactly. Reported
-    numbers use :func:`fresh_force` instead."""
+    numbers use :func:`fresh_simulator` instead."""
     _SIMULATORS.clear()
 
 

@@ -157,6 +157,19 @@ def precompile(sens_groups=(), dxi: float = DEFAULT_DXI, *, jobs: int | None = N
                         progress=progress)
 
 
+def substep_grid(g: np.ndarray, substeps: np.ndarray) -> np.ndarray:
+    """The times of ``g`` with interval i cut into ``substeps[i]`` equal steps: the points
+    of ``np.linspace(g[i], g[i + 1], m + 1)[:-1]``, bit for bit (k·(Δ/m) + g[i], linspace's
+    arithmetic), then g[-1] (test). Written out over all intervals at once: a call of
+    linspace per interval made building a Simulator take ≈ 50 ms per trial of animal 9
+    (1.4 s for its 27 dynamic trials, 0.05 s now)."""
+    m = np.asarray(substeps, dtype=int)
+    base = np.repeat(np.arange(m.size), m)
+    k = np.arange(base.size) - np.repeat(np.cumsum(m) - m, m)
+    step = (g[1:] - g[:-1]) / m
+    return np.concatenate([k * step[base] + g[base], g[-1:]])
+
+
 class _Buffered:
     """A CasADi Function evaluated in place on numpy arrays (``Function.buffer``).
 
@@ -435,9 +448,7 @@ class Simulator:
     def _set_substeps(self, substeps: np.ndarray):
         """Integrate base interval i in ``substeps[i]`` equal steps (outputs unchanged)."""
         self.substeps = np.asarray(substeps, dtype=int)
-        g = self.base_grid
-        pieces = [np.linspace(g[i], g[i + 1], m + 1)[:-1] for i, m in enumerate(self.substeps)]
-        self.grid = np.concatenate(pieces + [g[-1:]])
+        self.grid = substep_grid(self.base_grid, self.substeps)
         starts = np.concatenate([[0], np.cumsum(self.substeps)])
         self.sample_index = starts[self.base_index]
         self.U = self.trial.interval_inputs(self.grid, self.pulse_width)

@@ -245,7 +245,7 @@ def force_length_points(params, trials) -> list[dict]:
     from problems import static
 
     from .cost import WindowResidual
-    from .identification import fresh_force
+    from .identification import fresh_simulator
 
     fl = static.force_length_trials(trials)
     pw = params.pulse_width
@@ -253,7 +253,7 @@ def force_length_points(params, trials) -> list[dict]:
                          [static.windows(tr, pw) for tr in fl], params.F_max)
     out = []
     for i, tr in enumerate(fl):
-        model = fresh_force(tr, params)
+        model = fresh_simulator(tr, "collocation", pw).run(params).force
         (pm, am), (pd, ad) = res.means(i, model), res.targets[i]
         out.append(dict(trial=tr.name, l_mtc=float(np.median(tr.l_mtc)),
                         offset=float(np.median(tr.l_mtc)) - params.l_mtc_opt,
@@ -268,11 +268,12 @@ def dynamic_rmse(params, trials, F_norm: float) -> dict:
     from problems.dynamic import dynamic_trials
 
     from .cost import Eqn14Residual
-    from .identification import fresh_force
+    from .identification import fresh_simulator
 
     dyn = dynamic_trials(trials)
     res = Eqn14Residual([tr.t for tr in dyn], [tr.force for tr in dyn], F_norm)
-    models = [fresh_force(tr, params) for tr in dyn]
+    models = [fresh_simulator(tr, "collocation", params.pulse_width).run(params).force
+              for tr in dyn]
     return dict(rmse_rel=res.rmse(models),
                 per_trial=dict(zip([tr.name for tr in dyn], res.per_trial_rmse(models))))
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from huxley_casadi.cost import Eqn14Residual
 from huxley_casadi.errors import UserError
-from huxley_casadi.identification import fresh_force, jsonable, provenance, write_csv, write_json
+from huxley_casadi.identification import fresh_simulator, jsonable, provenance, write_csv, write_json
 from huxley_casadi.parameters import DYNAMIC, Parameters
 from huxley_casadi.simulation import SimulationError
 from huxley_casadi.trial import Trial
@@ -83,15 +83,18 @@ def load_fits(directory) -> dict:
 
 
 def _row(target, trials: Sequence[Trial], own: Parameters, sources: list, dyn: list[dict]):
-    """RMSE_rel of one animal's data with each source's dynamic parameters."""
+    """RMSE_rel of one animal's data with each source's dynamic parameters, in the order
+    of ``sources``. The row's simulators are new (identification.fresh_simulator), so it
+    does not depend on what the process ran before, nor on whether the rows run in one
+    process or several; within the row they refine as its entries need."""
     dyn_trials = dynamic_trials(trials, f"animal {target}")
+    sims = [fresh_simulator(tr, "collocation", own.pulse_width) for tr in dyn_trials]
     res = Eqn14Residual([tr.t for tr in dyn_trials], [tr.force for tr in dyn_trials], own.F_max)
     row, fails = [], []
     for src, values in zip(sources, dyn):
         P = own.replace(**values)
         try:
-            # new simulators per entry: the matrix does not depend on the order of its rows
-            row.append(res.rmse([fresh_force(tr, P) for tr in dyn_trials]))
+            row.append(res.rmse([sim.run(P).force for sim in sims]))
         except SimulationError as e:
             row.append(math.nan)
             fails.append(f"data of animal {target}, parameters of animal {src}: {e}")

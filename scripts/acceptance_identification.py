@@ -54,12 +54,13 @@ def truth_rmse(animal, P, dxi: float | None = None) -> float:
     reported fit."""
     from huxley_casadi.cost import Eqn14Residual
     from huxley_casadi.grid import DEFAULT_DXI
-    from huxley_casadi.identification import fresh_force
+    from huxley_casadi.identification import fresh_simulator
     from problems.dynamic import dynamic_trials
 
     trs = dynamic_trials(animal.trials, f"animal {animal.id}")
     res = Eqn14Residual([t.t for t in trs], [t.force for t in trs], P.F_max)
-    return res.rmse([fresh_force(t, P, dxi=dxi or DEFAULT_DXI) for t in trs])
+    return res.rmse([fresh_simulator(t, "collocation", P.pulse_width, dxi or DEFAULT_DXI)
+                     .run(P).force for t in trs])
 
 
 def floor_key(data, dxi: float | None) -> str:

@@ -278,3 +278,19 @@ def test_symbolic_outputs_give_the_same_force_and_derivatives():
     assert np.allclose(f_sym, r.force, rtol=0, atol=1e-12 * P1.F_max)
     j = hc.DYNAMIC.index("tau_act")
     assert np.allclose(dF, J[:, j], rtol=0, atol=1e-9 * np.max(np.abs(J[:, j])))
+
+
+def test_substep_grid_is_linspace_per_interval_bit_for_bit():
+    """simulation.substep_grid, written over all intervals at once, gives exactly the points
+    of one np.linspace per interval (what it replaced; a refined simulator's steps must not
+    move by an ulp)."""
+    from huxley_casadi.simulation import substep_grid
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n = int(rng.integers(2, 2000))
+        g = np.cumsum(rng.uniform(1e-4, 1e-3, n)) - 1e-4
+        m = rng.choice([1, 1, 1, 2, 3, 4, 7, 16, 512], n - 1)
+        ref = np.concatenate([np.linspace(g[i], g[i + 1], k + 1)[:-1] for i, k in enumerate(m)]
+                             + [g[-1:]])
+        assert np.array_equal(substep_grid(g, m), ref)

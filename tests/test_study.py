@@ -239,7 +239,7 @@ def test_checks_are_the_data_and_the_model(done, tiny):
 
 
 def test_reported_numbers_do_not_depend_on_what_the_process_simulated_before(tiny):
-    """The checks' RMSE_rel and a cross-validation entry of the truth parameters are the
+    """The checks' RMSE_rel and a cross-validation row of the truth parameters are the
     same after the process's re-used simulators were refined for far-off parameter values
     (as a fit's trial points refine them) as in a fresh process. They were not: 6e-7 of
     the RMSE_rel apart, which failed the rel-1e-9 check above under pytest-xdist."""
@@ -261,10 +261,9 @@ def test_reported_numbers_do_not_depend_on_what_the_process_simulated_before(tin
         s.run(far)
     assert any(int(s.substeps.sum()) > b for s, b in zip(sims, before))
     assert study.dynamic_rmse(P, trials, P.F_max)["rmse_rel"] == pytest.approx(fresh, rel=1e-13)
-    row2, _ = crossval._row("1", trials, P, ["x", "1"],
-                            [{n: getattr(far, n) for n in DYNAMIC},
-                             {n: getattr(P, n) for n in DYNAMIC}])
-    assert row2[1] == pytest.approx(row[0], rel=1e-13) == fresh
+    # a row is the same after that history as in a fresh process (its own simulators)
+    assert crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])[0] == row
+    assert row[0] == pytest.approx(fresh, rel=1e-13)
     idf.clear_simulators()
 
 
