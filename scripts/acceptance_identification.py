@@ -217,6 +217,8 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
 
 
 def main(argv=None) -> int:
+    from huxley_casadi.commands.identify import REFINE_SOLVERS     # (a light module)
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/virtual_lab.h5")
     ap.add_argument("--animals", type=_animals, default=[str(k) for k in range(1, 10)])
@@ -236,7 +238,7 @@ def main(argv=None) -> int:
     ap.add_argument("--samples-per-step", type=int, default=1, metavar="K",
                     help="identify --samples-per-step (stage 2's collocation steps over up "
                          "to K samples; default: %(default)s)")
-    ap.add_argument("--refine-solver", choices=("ipopt", "trf"), default="ipopt",
+    ap.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
                     help="identify --refine-solver (with --joint; default: %(default)s)")
     ap.add_argument("--report-only", action="store_true",
                     help="judge the results already in --out (animal_K.json) without "
