@@ -109,6 +109,8 @@ class StudyOptions:
         None or 0 skips it).
     refine_solver : with ``joint``, the solver of its second pass (``identify
         --refine-solver``).
+    joint_single_pass : with ``joint`` and a ``joint_dxi``, the joint fit in one pass on
+        that grid (``identify --joint-single-pass``).
     """
 
     data: str | None = None
@@ -129,6 +131,7 @@ class StudyOptions:
     joint: bool = False
     joint_dxi: float | None = JOINT_REFINED_DXI
     refine_solver: str = "ipopt"
+    joint_single_pass: bool = False
 
     def resolved(self) -> "StudyOptions":
         """The options with the mode's defaults filled in, checked (:class:`UserError`)."""
@@ -301,7 +304,8 @@ def _ident_options(spec: dict) -> dict:
                 samples_per_step=spec.get("samples_per_step", 1),
                 joint=spec.get("joint", False),
                 joint_dxi=spec.get("joint_dxi", JOINT_REFINED_DXI),
-                refine_solver=spec.get("refine_solver", "ipopt"))
+                refine_solver=spec.get("refine_solver", "ipopt"),
+                joint_single_pass=spec.get("joint_single_pass", False))
 
 
 def _joint_wanted(spec: dict) -> tuple[bool, float | None]:
@@ -333,6 +337,9 @@ def _ident_done(path: Path, spec: dict) -> bool:
     # (as identify_animal records it: only when the second pass is made)
     solver = spec.get("refine_solver", "ipopt") if joint_dxi is not None else "ipopt"
     if o.get("refine_solver", "ipopt") != solver:
+        return False
+    if o.get("joint_single_pass", False) != bool(spec.get("joint_single_pass", False)
+                                                 and joint_dxi is not None):
         return False
     ipopt = o.get("ipopt") or {}
     return ipopt.get("max_iter") == spec["max_iter"]
@@ -604,7 +611,8 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
                   max_iter=o.max_iter, fresh=o.fresh, truth=has_truth,
                   sim_method=o.sim_method, workers=1,
                   samples_per_step=o.samples_per_step, joint=o.joint,
-                  joint_dxi=o.joint_dxi, refine_solver=o.refine_solver) for k in ids]
+                  joint_dxi=o.joint_dxi, refine_solver=o.refine_solver,
+                  joint_single_pass=o.joint_single_pass) for k in ids]
     # one animal alone: its starts may use the workers instead
     if len(specs) == 1 and not o.scheduler:
         specs[0]["workers"] = o.workers
@@ -624,7 +632,7 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
 
         compile_steps(max_rounds=o.max_rounds, progress=say,
                       samples_per_step=o.samples_per_step, joint=o.joint,
-                      joint_dxi=o.joint_dxi)
+                      joint_dxi=o.joint_dxi, joint_single_pass=o.joint_single_pass)
     t_tasks = time.perf_counter()
     n_done = [0]
 

@@ -205,19 +205,22 @@ def joint_options(joint: bool, joint_dxi: float | None, max_rounds: int
 
 def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool = False,
                   joint_dxi: float | None = JOINT_REFINED_DXI, jobs: int | None = None,
-                  progress=None, samples_per_step: int = 1) -> list[str]:
+                  progress=None, samples_per_step: int = 1,
+                  joint_single_pass: bool = False) -> list[str]:
     """Compile side by side the collocation steps that :func:`identify_animal` with these
     options will load (``simulation.precompile``): the step and the sensitivity steps of
     stage 1, of stage 2 (with F_max free or not) and, with ``joint``, both groups of the
     joint fit on its refinement grid (first: they take gcc longest, ~10 min each).
     ``samples_per_step`` > 1: stage 2's steps are those over several samples.
+    ``joint_single_pass`` (with a ``joint_dxi``): no joint pass on the default grid, so
+    not its dynamic step of one sample per step.
     Returns the names of the functions compiled (none when the cache holds them)."""
     stage2 = [SENS_NAMES_F_MAX if free_F_max and max_rounds > 1 else SENS_NAMES]
     if max_rounds > 1:
         stage2.append(SENS_NAMES)       # later rounds' stage 2
     joint, joint_dxi = joint_options(joint, joint_dxi, max_rounds)
     per_sample = [static_problem.SENS_NAMES]        # stage 1 and the joint fit
-    if joint:
+    if joint and not (joint_single_pass and joint_dxi is not None):
         per_sample.append(SENS_NAMES)
     recipes = []
     if joint_dxi is not None:
@@ -238,7 +241,7 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
                     free_F_max: bool = True, joint: bool = False,
                     joint_dxi: float | None = JOINT_REFINED_DXI, ipopt: dict | None = None,
                     progress: bool = False, stream=None, samples_per_step: int = 1,
-                    refine_solver: str = "ipopt") -> AnimalFit:
+                    refine_solver: str = "ipopt", joint_single_pass: bool = False) -> AnimalFit:
     """MODEL.md §8 steps 1–2 for one animal (see the module docstring).
 
     Parameters
@@ -267,6 +270,9 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     refine_solver : the solver of the joint fit's refinement pass: "ipopt" or "trf"
         (Gauss–Newton in a trust region, ``identification.SOLVERS``; it takes the step
         from the first pass's optimum whole).
+    joint_single_pass : with a ``joint_dxi``, fit once, on that grid with ``refine_solver``,
+        from round 2's stage 1 (no first pass on the default grid; docs/identification.md
+        §5, "One pass on Δξ = 0.0375 h").
     """
     t0 = time.perf_counter()
     base = base or Parameters()
@@ -283,6 +289,9 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         opts["samples_per_step"] = int(samples_per_step)
     if joint_dxi is not None and refine_solver != "ipopt":     # (likewise)
         opts["refine_solver"] = refine_solver
+    joint_single_pass = bool(joint_single_pass and joint_dxi is not None)
+    if joint_single_pass:                                         # (likewise)
+        opts["joint_single_pass"] = True
     rounds: list[dict] = []
     static_vals = None      # the static values the last stage 2 assumed
     sfit = dfit = None
@@ -323,7 +332,7 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         from . import joint as joint_problem      # (it builds on this module)
 
         start_params, start_values = sfit.params.replace(**dyn), None
-        passes = [(DEFAULT_DXI, "joint", dict(ipopt or {}), "ipopt")]
+        passes = [] if joint_single_pass else [(DEFAULT_DXI, "joint", dict(ipopt or {}), "ipopt")]
         if joint_dxi is not None:
             passes.append((joint_dxi, f"joint, grid {joint_dxi:g} h",
                            {**JOINT_REFINED_IPOPT, **(ipopt or {})}, refine_solver))

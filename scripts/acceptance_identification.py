@@ -4,7 +4,7 @@
     python scripts/acceptance_identification.py [--data data/virtual_lab.h5]
         [--animals 1-9] [--out results/identification] [--workers 2] [--starts 4]
         [--doc docs/identification_virtual_lab.md] [--crossval] [--report-only] [--joint]
-        [--joint-dxi DXI]
+        [--joint-dxi DXI] [--joint-single-pass]
 
 Identifies every animal (resuming from the checkpoints in ``--out``; with
 ``--report-only`` it takes the finished ``animal_K.json`` there instead — e.g. after
@@ -138,7 +138,8 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
          f"worker process(es) per animal, F_max free in the first stage 2: "
          f"{_used(results, 'free_F_max')}; joint fit at the end: {_used(results, 'joint')}, "
          f"its second pass on the grid of spacing (h): {_used(results, 'joint_dxi')}, "
-         f"solved by: {_used(results, 'refine_solver', 'ipopt')}; "
+         f"solved by: {_used(results, 'refine_solver', 'ipopt')}, without a first pass on "
+         f"the default grid: {_used(results, 'joint_single_pass', 'False')}; "
          f"huxley_casadi {hc.__version__}, model revision "
          f"{_used_prov(results, 'model_revision')}). Truth: the parameters recorded in the file's "
          "provenance. Criteria: dynamic RMSE_rel within 0.3 percentage points of the truth's "
@@ -240,6 +241,8 @@ def main(argv=None) -> int:
                          "to K samples; default: %(default)s)")
     ap.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
                     help="identify --refine-solver (with --joint; default: %(default)s)")
+    ap.add_argument("--joint-single-pass", action="store_true",
+                    help="identify --joint-single-pass (with --joint)")
     ap.add_argument("--report-only", action="store_true",
                     help="judge the results already in --out (animal_K.json) without "
                          "identifying anything; an animal without a result is an error")
@@ -275,6 +278,8 @@ def main(argv=None) -> int:
                 extra["samples_per_step"] = args.samples_per_step
             if args.refine_solver != "ipopt":
                 extra["refine_solver"] = args.refine_solver
+            if args.joint_single_pass:
+                extra["joint_single_pass"] = True
             d = identify(args.data, k, args.out, starts=args.starts, workers=args.workers,
                          seed=args.seed, joint=args.joint, progress=not args.quiet, **extra)
         timing[k] = 0.0 if args.report_only else time.perf_counter() - t0

@@ -447,6 +447,46 @@ def test_the_joint_fits_second_pass_runs_with_the_refinement_solver(monkeypatch,
     assert "refine_solver" not in run()[1].options
 
 
+def test_the_joint_fit_in_one_pass_on_the_refined_grid(monkeypatch, truth, dyn_trials):
+    """joint_single_pass: no first pass on the default grid; one pass on the joint_dxi grid
+    with the refinement solver, started from round 2's static and round 1's dynamic values,
+    recorded in the options; without a refined grid the option changes nothing."""
+    T = truth
+    geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
+    dyn_r1 = {n: 1.1 * getattr(T, n) for n in hc.DYNAMIC}
+    r2 = {**geo, "l_see_slack": 1.05 * T.l_see_slack, "F_max": 1.01 * T.F_max}
+    final = {n: getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}
+
+    def run(**kw):
+        fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
+                        dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, final])
+        monkeypatch.setattr(dynamic_problem, "fit", fake)
+        r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                                            max_rounds=4, joint=True, joint_single_pass=True,
+                                            **kw)
+        return fake, r
+
+    fake, r = run(joint_dxi=0.0375, refine_solver="trf")
+    assert [c[0] for c in fake.calls] == ["animal t static, round 1",
+                                         "animal t dynamic + F_max, round 1",
+                                         "animal t static, round 2",
+                                         "animal t joint, grid 0.0375 h"]
+    p = fake.problems[3]
+    assert p.dxi == pytest.approx(0.0375) and p.solver == "trf"
+    for n, v in {**dyn_r1, **r2}.items():
+        assert fake.calls[3][2][n] == pytest.approx(v, rel=1e-12), n
+    assert r.options["joint_single_pass"] and r.options["joint_dxi"] == 0.0375
+    assert r.options["refine_solver"] == "trf"
+    for n, v in final.items():
+        assert getattr(r.params, n) == pytest.approx(v, rel=1e-12), n
+    (j,) = [x for x in r.rounds if x["stage"].startswith("joint")]
+    assert j["stage"] == "joint, grid 0.0375 h" and j["dxi"] == pytest.approx(0.0375)
+    assert j["max_rel_change"] == pytest.approx(1 - 1 / 1.05, rel=1e-9)     # l_SEE,0
+    # no refined grid: the default-grid pass, as without the option, and not recorded
+    fake, r = run(joint_dxi=None)
+    assert fake.calls[-1][0] == "animal t joint" and "joint_single_pass" not in r.options
+
+
 def test_problem_grid_spacing_reaches_the_simulators(monkeypatch, truth, dyn_trials, fl_trials):
     """A problem's dxi selects simulators on that grid (not the process's default ones),
     and a bad spacing is refused naming the problem."""

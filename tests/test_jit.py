@@ -154,3 +154,14 @@ def test_identification_compiles_the_steps_its_options_need(monkeypatch):
     dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=None, samples_per_step=2)
     assert kinds(seen[-1]) == {(g(dynamic.SENS_NAMES_F_MAX), True), (g(dynamic.SENS_NAMES), True),
                                (g(static.SENS_NAMES), False), (g(dynamic.SENS_NAMES), False)}
+    # the joint fit in one pass on its own grid: no default-grid joint step of one sample
+    dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=0.0375, samples_per_step=2,
+                          joint_single_pass=True)
+    assert kinds(k for k in seen[-1] if f"Δξ {DEFAULT_DXI!r} h" in k) == {
+        (g(dynamic.SENS_NAMES_F_MAX), True), (g(dynamic.SENS_NAMES), True),
+        (g(static.SENS_NAMES), False)}
+    assert groups(seen[-1], 0.0375) == {g(n) for n in joint.SENS_GROUPS}
+    # ... which needs the refined grid: without one, the default-grid pass and its step
+    dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=None, samples_per_step=2,
+                          joint_single_pass=True)
+    assert (g(dynamic.SENS_NAMES), False) in kinds(seen[-1])

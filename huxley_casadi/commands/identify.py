@@ -65,6 +65,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --joint: solver of the joint fit's second pass: IPOPT, or "
                         "scipy's trust-region least squares (Gauss-Newton steps; "
                         "default: %(default)s)")
+    p.add_argument("--joint-single-pass", action="store_true",
+                   help="with --joint: no first pass on the default grid; the joint fit runs "
+                        "once, on the --joint-dxi grid with the --refine-solver, from round "
+                        "2's static fit (docs/identification.md)")
     p.add_argument("--samples-per-step", type=int, default=1, metavar="K",
                    help="stage 2: collocation steps over up to K samples where the force "
                         "stays within 2e-4 F_max of one step per sample (faster fits; "
@@ -109,7 +113,8 @@ def check_joint_dxi(joint_dxi) -> None:
 def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
              seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
              free_F_max=True, joint=False, joint_dxi=JOINT_REFINED_DXI, progress=True,
-             stream=None, samples_per_step=1, refine_solver="ipopt") -> dict:
+             stream=None, samples_per_step=1, refine_solver="ipopt",
+             joint_single_pass=False) -> dict:
     """Identify one animal of the recording ``data`` and write the result files in ``out``.
 
     Returns the result dict (the content of ``animal_K.json``).
@@ -146,13 +151,15 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
 
         dynamic_problem.compile_steps(free_F_max=free_F_max, max_rounds=max_rounds,
                                       joint=joint, joint_dxi=joint_dxi, progress=say,
-                                      samples_per_step=samples_per_step)
+                                      samples_per_step=samples_per_step,
+                                      joint_single_pass=joint_single_pass)
     res = dynamic_problem.identify_animal(
         a.trials, a.fibre_length_rest, animal=a.id, n_starts=starts,
         n_static_starts=static_starts, seed=seed, workers=workers, scheduler=scheduler,
         checkpoint=ckpt, max_rounds=max_rounds, static_rtol=static_rtol, ipopt=ipopt,
         free_F_max=free_F_max, joint=joint, joint_dxi=joint_dxi or None, progress=progress,
-        stream=stream, samples_per_step=samples_per_step, refine_solver=refine_solver)
+        stream=stream, samples_per_step=samples_per_step, refine_solver=refine_solver,
+        joint_single_pass=joint_single_pass)
     d = res.to_dict()
     d["provenance"] = provenance(
         dict(data=str(data), animal=str(a.id), starts=starts, static_starts=static_starts,
@@ -160,7 +167,8 @@ def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, schedul
              static_rtol=static_rtol, free_F_max=res.options["free_F_max"],
              joint=res.options["joint"], joint_dxi=res.options.get("joint_dxi"), ipopt=ipopt,
              samples_per_step=samples_per_step,
-             **{k: res.options[k] for k in ("refine_solver",) if k in res.options},
+             **{k: res.options[k] for k in ("refine_solver", "joint_single_pass")
+                if k in res.options},
              start_method="sobol (scrambled)",
              simulation_method="collocation"),
         seeds=dict(static=seed, dynamic=seed + 1), wall_time=time.perf_counter() - t0,
@@ -209,7 +217,8 @@ def run(args) -> int:
              seed=args.seed, max_rounds=args.max_rounds, static_rtol=args.static_rtol,
              max_iter=args.max_iter, fresh=args.fresh, free_F_max=not args.fixed_fmax,
              joint=args.joint, joint_dxi=args.joint_dxi, progress=not args.quiet,
-             samples_per_step=args.samples_per_step, refine_solver=args.refine_solver)
+             samples_per_step=args.samples_per_step, refine_solver=args.refine_solver,
+             joint_single_pass=args.joint_single_pass)
     return 0
 
 

@@ -81,6 +81,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
                    help="with --joint: solver of the joint fit's second pass "
                         "(identify --refine-solver; default: %(default)s)")
+    p.add_argument("--joint-single-pass", action="store_true",
+                   help="with --joint: the joint fit in one pass, on the --joint-dxi grid "
+                        "(identify --joint-single-pass)")
     p.add_argument("--fresh", action="store_true",
                    help="redo every stage, ignoring earlier results and checkpoints in DIR "
                         "(default: resume)")
@@ -113,7 +116,8 @@ def options_from_args(args):
                         workers=args.workers, scheduler=args.scheduler, fresh=args.fresh,
                         report_only=args.report_only, samples_per_step=args.samples_per_step,
                         joint=args.joint, joint_dxi=args.joint_dxi,
-                        refine_solver=args.refine_solver)
+                        refine_solver=args.refine_solver,
+                        joint_single_pass=args.joint_single_pass)
 
 
 def run(args) -> int:
