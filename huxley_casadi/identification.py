@@ -39,12 +39,10 @@ import contextlib
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import sys
 import time
 import warnings
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -56,6 +54,7 @@ from .cost import Eqn14Residual as _Eqn14
 from .errors import SolverFailure, UserError
 from .model import MODEL_REVISION
 from .parameters import Parameters
+from .processes import run_in_processes
 from .grid import DEFAULT_DXI
 from .simulation import SimulationError, Simulator
 from .trial import Trial
@@ -1038,19 +1037,8 @@ def run_starts(problem: LeastSquaresProblem, starts, *, workers: int = 1,
         _run_dask(problem, starts, todo, scheduler, progress, finish)
     elif todo and workers > 1 and len(todo) > 1:
         warm_up(problem)
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-            futs = {pool.submit(_solve_task, problem, starts[i], i, n, progress): i for i in todo}
-            try:
-                pending = set(futs)
-                while pending:
-                    fin, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in fin:
-                        finish(f.result())
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
+        run_in_processes(_solve_task, [(problem, starts[i], i, n, progress) for i in todo],
+                         workers, finish)
     else:
         for i in todo:
             finish(solve_start(problem, starts[i], i, n, progress=progress, stream=stream))

@@ -35,12 +35,10 @@ import dataclasses
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import sys
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -50,6 +48,7 @@ import numpy as np
 from .commands.identify import JOINT_REFINED_DXI, REFINE_SOLVERS, check_joint_dxi
 from .errors import SolverFailure, UserError
 from .io import file_sha256
+from .processes import run_in_processes
 
 #: the reduced study of ``--quick``. One round: the static fit uses the literature prior
 #: of the dynamic parameters (problems.dynamic.PRIOR) and is not redone with the fitted
@@ -473,19 +472,7 @@ def _task_guard(spec: dict) -> dict:
 # ---------------------------------------------------------------------------------------
 def _run_local(specs, workers, on_done):
     if workers > 1 and len(specs) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx) as pool:
-            futs = [pool.submit(_task_guard, s) for s in specs]
-            try:
-                pending = set(futs)
-                while pending:
-                    fin, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in fin:
-                        on_done(f.result())
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
+        run_in_processes(_task_guard, [(s,) for s in specs], workers, on_done)
     else:
         for s in specs:
             on_done(_task_guard(s))

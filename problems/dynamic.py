@@ -26,7 +26,8 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    serves as its start. It ends with a second pass on the grid of half the spacing
    (``joint_dxi``), from the first pass's optimum, with a small fixed IPOPT barrier
    (:data:`JOINT_REFINED_IPOPT`): on the default grid the cost along the valley is rippled
-   on the scale of the well. With both passes animals 1–5 of the virtual laboratory
+   on the scale of the well. With ``joint_single_pass`` the fit is that one pass
+   alone, from the alternation's point (docs/identification.md §5). With both passes animals 1–5 of the virtual laboratory
    pass the acceptance (every static parameter within 0.65 %; the default procedure
    fails animal 2 at l_SEE,0 −4.97 %; docs/identification.md §5). Not the default yet:
    animals 6–9 are not run, and the second pass costs two ~10-min compiles on first use

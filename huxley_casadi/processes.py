@@ -1,0 +1,48 @@
+"""Work in local worker processes that stops when the caller stops.
+
+Starts (:func:`huxley_casadi.identification.fit`) and animals (:mod:`huxley_casadi.study`)
+run in separate processes, not threads around IPOPT (MUMPS is not thread-safe, Ipopt issue
+#733), with the ``spawn`` context (a forked CasADi/IPOPT process is not safe either).
+
+Why not ``with ProcessPoolExecutor(...)`` alone: on Ctrl-C its exit waits for every task
+already handed to a worker — the pool queues one task beyond its workers, and a worker
+whose task returned on the interrupt takes the next one. A study interrupted at 23:21 on
+2026-12-17 started animal 7's identification after the Ctrl-C and did not return.
+Here an exception in the caller (Ctrl-C included) cancels the tasks not started and stops
+the workers at once; what a task finished is kept by its own checkpoint (written after
+every finished start).
+"""
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any, Callable, Iterable, Sequence
+
+
+def run_in_processes(fn: Callable, tasks: Iterable[Sequence[Any]], workers: int,
+                     on_result: Callable[[Any], None]) -> None:
+    """Call ``fn(*args)`` for every ``args`` of ``tasks`` in up to ``workers`` spawned
+    processes, and ``on_result(value)`` in this process as each one finishes (in the order
+    they finish). An exception of a task is raised here, from its result; an exception here
+    (from ``on_result``, or KeyboardInterrupt) cancels the rest and terminates the workers
+    before it propagates."""
+    tasks = [tuple(a) for a in tasks]
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))),
+                               mp_context=multiprocessing.get_context("spawn"))
+    try:
+        pending = {pool.submit(fn, *a) for a in tasks}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                on_result(f.result())
+    except BaseException:
+        # (the executor has no public handle on its processes; _processes is where CPython
+        # has kept them since 3.2)
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(10)
+        raise
+    pool.shutdown(wait=True)
