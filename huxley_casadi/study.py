@@ -307,12 +307,13 @@ def _ident_options(spec: dict) -> dict:
                 joint_single_pass=spec.get("joint_single_pass", False))
 
 
-def _joint_wanted(spec: dict) -> tuple[bool, float | None]:
-    """(joint, joint_dxi) as the identification records them in its options."""
+def _joint_wanted(spec: dict) -> tuple[bool, float | None, bool]:
+    """(joint, joint_dxi, joint_single_pass) as the identification records them in its
+    options."""
     from problems.dynamic import joint_options
 
     return joint_options(spec.get("joint", False), spec.get("joint_dxi", JOINT_REFINED_DXI),
-                         spec["max_rounds"])
+                         spec["max_rounds"], spec.get("joint_single_pass", False))
 
 
 def _ident_done(path: Path, spec: dict) -> bool:
@@ -330,15 +331,14 @@ def _ident_done(path: Path, spec: dict) -> bool:
         return False
     if o.get("samples_per_step", 1) != spec.get("samples_per_step", 1):
         return False
-    joint, joint_dxi = _joint_wanted(spec)
+    joint, joint_dxi, single_pass = _joint_wanted(spec)
     if (bool(o.get("joint", False)), o.get("joint_dxi")) != (joint, joint_dxi):
         return False
     # (as identify_animal records it: only when the second pass is made)
     solver = spec.get("refine_solver", "ipopt") if joint_dxi is not None else "ipopt"
     if o.get("refine_solver", "ipopt") != solver:
         return False
-    if o.get("joint_single_pass", False) != bool(spec.get("joint_single_pass", False)
-                                                 and joint_dxi is not None):
+    if o.get("joint_single_pass", False) != single_pass:
         return False
     ipopt = o.get("ipopt") or {}
     return ipopt.get("max_iter") == spec["max_iter"]

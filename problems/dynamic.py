@@ -27,9 +27,9 @@ starts in :data:`~huxley_casadi.identification.DYNAMIC_START_BOX`.
    (``joint_dxi``), from the first pass's optimum, with a small fixed IPOPT barrier
    (:data:`JOINT_REFINED_IPOPT`): on the default grid the cost along the valley is rippled
    on the scale of the well. With ``joint_single_pass`` the fit is that one pass
-   alone, from the alternation's point (docs/identification.md §5). With both passes animals 1–5 of the virtual laboratory
-   pass the acceptance (every static parameter within 0.65 %; the default procedure
-   fails animal 2 at l_SEE,0 −4.97 %; docs/identification.md §5). Not the default yet:
+   alone, from the alternation's point (docs/identification.md §5). With both passes
+   animals 1–5 of the virtual laboratory pass the acceptance (every static parameter
+   within 0.65 %; the default procedure fails animal 2 at l_SEE,0 −4.97 %; docs/identification.md §5). Not the default yet:
    animals 6–9 are not run, and the second pass costs two ~10-min compiles on first use
    (4.5 GB for gcc); the fit itself peaks at about 2 GB per process
    (docs/benchmark_memory.md).
@@ -195,13 +195,15 @@ def _max_rel_change(a: dict, b: dict) -> float:
     return max(abs(a[n] / b[n] - 1.0) for n in a)
 
 
-def joint_options(joint: bool, joint_dxi: float | None, max_rounds: int
-                  ) -> tuple[bool, float | None]:
-    """(joint, joint_dxi) as :func:`identify_animal` applies them: the joint fit follows
-    round 2's stage 1, so it needs more than one round; its second pass needs the joint fit
-    and a spacing other than 0 (None: no second pass)."""
+def joint_options(joint: bool, joint_dxi: float | None, max_rounds: int,
+                  single_pass: bool = False) -> tuple[bool, float | None, bool]:
+    """(joint, joint_dxi, single_pass) as :func:`identify_animal` applies them: the joint
+    fit follows round 2's stage 1, so it needs more than one round; its second pass needs
+    the joint fit and a spacing other than 0 (None: no second pass); a single pass needs
+    that second pass's grid."""
     joint = bool(joint and max_rounds > 1)
-    return joint, (float(joint_dxi) if joint and joint_dxi else None)
+    joint_dxi = float(joint_dxi) if joint and joint_dxi else None
+    return joint, joint_dxi, bool(single_pass and joint_dxi is not None)
 
 
 def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool = False,
@@ -219,9 +221,10 @@ def compile_steps(*, free_F_max: bool = True, max_rounds: int = 4, joint: bool =
     stage2 = [SENS_NAMES_F_MAX if free_F_max and max_rounds > 1 else SENS_NAMES]
     if max_rounds > 1:
         stage2.append(SENS_NAMES)       # later rounds' stage 2
-    joint, joint_dxi = joint_options(joint, joint_dxi, max_rounds)
+    joint, joint_dxi, joint_single_pass = joint_options(joint, joint_dxi, max_rounds,
+                                                        joint_single_pass)
     per_sample = [static_problem.SENS_NAMES]        # stage 1 and the joint fit
-    if joint and not (joint_single_pass and joint_dxi is not None):
+    if joint and not joint_single_pass:
         per_sample.append(SENS_NAMES)
     recipes = []
     if joint_dxi is not None:
@@ -280,7 +283,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
     dyn = dict(prior or PRIOR)
     ckpt = checkpoint or Checkpoint(None)
     free_F_max = bool(free_F_max and max_rounds > 1)
-    joint, joint_dxi = joint_options(joint, joint_dxi, max_rounds)
+    joint, joint_dxi, joint_single_pass = joint_options(joint, joint_dxi, max_rounds,
+                                                        joint_single_pass)
     opts = dict(n_starts=n_starts, n_static_starts=n_static_starts, seed=seed,
                 max_rounds=max_rounds, static_rtol=static_rtol, prior=dyn,
                 free_F_max=free_F_max, joint=joint, ipopt=ipopt or {})
@@ -290,7 +294,6 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float, *, animal
         opts["samples_per_step"] = int(samples_per_step)
     if joint_dxi is not None and refine_solver != "ipopt":     # (likewise)
         opts["refine_solver"] = refine_solver
-    joint_single_pass = bool(joint_single_pass and joint_dxi is not None)
     if joint_single_pass:                                         # (likewise)
         opts["joint_single_pass"] = True
     rounds: list[dict] = []
