@@ -77,8 +77,11 @@ TRF_FTOL = 1e-7
 #: TRF statuses (scipy's codes) by our names; 0 (evaluations exhausted) is a failure
 TRF_STATUS = {1: "Converged_Gradient", 2: "Converged_Cost", 3: "Converged_Step",
               4: "Converged_Cost_Step", 0: "Maximum_Evaluations_Exceeded"}
-#: TRF's budget of cost evaluations per start
-TRF_MAX_NFEV = 20
+#: TRF's budget of cost evaluations per start. 20 sufficed for a polish from an optimum;
+#: the joint fit in one pass (``joint_single_pass``) starts from the alternation, and
+#: animal 6 ran out of 20 after 17 iterations with its cost still falling (2026-12-17,
+#: docs/identification.md §5) — hence 40.
+TRF_MAX_NFEV = 40
 
 #: Our own stop for a least-squares cost that no longer decreases (IPOPT's acceptable-level
 #: test uses an absolute change in f for f < 1: far too strict for the dynamic cost, where

@@ -9,12 +9,13 @@ already handed to a worker — the pool queues one task beyond its workers, and 
 whose task returned on the interrupt takes the next one. A study interrupted at 23:21 on
 2026-12-17 started animal 7's identification after the Ctrl-C and did not return.
 Here an exception in the caller (Ctrl-C included) cancels the tasks not started and stops
-the workers at once; what a task finished is kept by its own checkpoint (written after
+the workers at once (SIGTERM, then SIGKILL); what a task finished is kept by its own checkpoint (written after
 every finished start).
 """
 from __future__ import annotations
 
 import multiprocessing
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Iterable, Sequence
 
@@ -40,9 +41,21 @@ def run_in_processes(fn: Callable, tasks: Iterable[Sequence[Any]], workers: int,
         # has kept them since 3.2)
         procs = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.join(10)
+        _stop(procs)
         raise
     pool.shutdown(wait=True)
+
+
+def _stop(procs, grace: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL what still runs after ``grace`` seconds: a process can
+    ignore SIGTERM — one started where SIGTERM is ignored inherits that (a CI run's
+    test, 2026-12-18: the worker outlived terminate() and a 10-s join)."""
+    for p in procs:
+        p.terminate()
+    deadline = time.monotonic() + grace
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(grace)

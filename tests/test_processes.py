@@ -1,6 +1,7 @@
 """huxley_casadi.processes: worker processes that stop when the caller stops."""
 import multiprocessing
 import operator
+import signal
 import time
 
 import pytest
@@ -23,8 +24,29 @@ def test_an_interrupt_stops_the_workers_at_once():
     def on_result(_):
         raise KeyboardInterrupt
 
+    before = set(multiprocessing.active_children())     # (other tests' in this worker)
     t0 = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
         run_in_processes(time.sleep, [(0.0,), (60.0,), (60.0,)], 2, on_result)
     assert time.perf_counter() - t0 < 30.0
-    assert not [p for p in multiprocessing.active_children() if p.is_alive()]
+    assert not [p for p in multiprocessing.active_children()
+                if p not in before and p.is_alive()]
+
+
+def test_workers_that_ignore_sigterm_are_killed():
+    """Workers started where SIGTERM is ignored inherit that (it failed in CI that way:
+    the worker outlived terminate()); they are killed after the grace period."""
+    def on_result(_):
+        raise KeyboardInterrupt
+
+    before = set(multiprocessing.active_children())
+    old = signal.signal(signal.SIGTERM, signal.SIG_IGN)     # inherited by the spawned workers
+    try:
+        t0 = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            run_in_processes(time.sleep, [(0.0,), (60.0,), (60.0,)], 2, on_result)
+        assert time.perf_counter() - t0 < 30.0
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert not [p for p in multiprocessing.active_children()
+                if p not in before and p.is_alive()]
