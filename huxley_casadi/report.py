@@ -797,6 +797,9 @@ def build(r: Results, fig_dir: Path, tab_dir: Path) -> tuple[list[Block], list[P
                    f"{PUBLISHED['crossval'][0]} % (s.d. {PUBLISHED['crossval'][1]} %)."))
         if r.crossval.get("failures"):
             b.append(L(r.crossval["failures"]))
+        if r.crossval.get("warnings"):
+            b.append(P("The simulations warned:"))
+            b.append(L(r.crossval["warnings"]))
         tabs.append(_write_csv(tab_dir / "table4_crossval.csv", h, csv_rows))
         figs.append(figure_crossval(r.crossval, fig_dir / "table4_crossval.png"))
         b.append(F(rel(figs[-1]), "Table 4 as a heatmap."))

@@ -727,6 +727,8 @@ def crossvalidate(data, out: Path, ids, o: StudyOptions, say) -> dict | None:
     write_json(cv_dir / "crossval.json", d)
     for f in cv.failures:
         say(f"cross-validation: {f}")
+    for w in cv.warnings:
+        say(f"cross-validation: warning: {w}")
     say(f"cross-validation: off-diagonal RMSE_rel {cv.mean:.2f} ± {cv.sd:.2f} % "
         f"({cv.wall_time:.0f} s)")
     return dict(status="done", animals=cv.animals, mean=cv.mean, sd=cv.sd,

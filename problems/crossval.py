@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -27,6 +26,7 @@ from huxley_casadi.cost import Eqn14Residual
 from huxley_casadi.errors import UserError
 from huxley_casadi.identification import fresh_simulator, jsonable, provenance, write_csv, write_json
 from huxley_casadi.parameters import DYNAMIC, Parameters
+from huxley_casadi.processes import run_in_processes
 from huxley_casadi.simulation import SimulationError
 from huxley_casadi.trial import Trial
 
@@ -40,6 +40,9 @@ class CrossValidation:
     animals: list
     matrix: np.ndarray
     failures: list[str] = field(default_factory=list)
+    #: the simulations' warnings (e.g. bridges at the bond-length grid's edge), each naming
+    #: the data's animal and the parameters' animal
+    warnings: list[str] = field(default_factory=list)
     wall_time: float = 0.0
 
     @property
@@ -62,6 +65,7 @@ class CrossValidation:
                              rows="data of animal", columns="dynamic parameters of animal",
                              off_diagonal_mean=self.mean, off_diagonal_sd=self.sd,
                              diagonal=np.diag(self.matrix), failures=self.failures,
+                             warnings=self.warnings,
                              wall_time=self.wall_time, unit="% of the target animal's F_max"))
 
 
@@ -84,21 +88,27 @@ def load_fits(directory) -> dict:
 
 def _row(target, trials: Sequence[Trial], own: Parameters, sources: list, dyn: list[dict]):
     """RMSE_rel of one animal's data with each source's dynamic parameters, in the order
-    of ``sources``. The row's simulators are new (identification.fresh_simulator), so it
-    does not depend on what the process ran before, nor on whether the rows run in one
-    process or several; within the row they refine as its entries need."""
+    of ``sources``, with the failures and the simulations' warnings, each naming the pair
+    (a warning names only its trial; in a worker process it would go to stderr unnamed).
+    The row's simulators are new (identification.fresh_simulator), so it does not depend
+    on what the process ran before, nor on whether the rows run in one process or
+    several; within the row they refine as its entries need."""
     dyn_trials = dynamic_trials(trials, f"animal {target}")
     sims = [fresh_simulator(tr, "collocation", own.pulse_width) for tr in dyn_trials]
     res = Eqn14Residual([tr.t for tr in dyn_trials], [tr.force for tr in dyn_trials], own.F_max)
-    row, fails = [], []
+    row, fails, warns = [], [], []
     for src, values in zip(sources, dyn):
         P = own.replace(**values)
+        pair = f"data of animal {target}, parameters of animal {src}"
         try:
-            row.append(res.rmse([sim.run(P).force for sim in sims]))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", RuntimeWarning)
+                row.append(res.rmse([sim.run(P).force for sim in sims]))
+            warns += [f"{pair}: {w.message}" for w in caught]
         except SimulationError as e:
             row.append(math.nan)
-            fails.append(f"data of animal {target}, parameters of animal {src}: {e}")
-    return row, fails
+            fails.append(f"{pair}: {e}")
+    return row, fails, warns
 
 
 def crossval_matrix(trials: Mapping, fits: Mapping, *, workers: int = 1) -> CrossValidation:
@@ -108,7 +118,8 @@ def crossval_matrix(trials: Mapping, fits: Mapping, *, workers: int = 1) -> Cros
     ----------
     trials : animal id → its trials (only the dynamic ones are used).
     fits : animal id → its identified :class:`Parameters` (same keys, compared as str).
-    workers : processes (one row per task; ``spawn``).
+    workers : processes (one row per task; ``processes.run_in_processes``, so Ctrl-C
+        stops them at once).
     """
     t0 = time.perf_counter()
     tr = {str(k): v for k, v in trials.items()}
@@ -119,21 +130,21 @@ def crossval_matrix(trials: Mapping, fits: Mapping, *, workers: int = 1) -> Cros
         raise UserError(f"cross-validation needs at least 2 animals with data and a fit "
                         f"(have {', '.join(animals) or 'none'}; unmatched: {', '.join(missing)})")
     dyn = [{n: getattr(fp[a], n) for n in DYNAMIC} for a in animals]
-    jobs = [(a, tr[a], fp[a], animals, dyn) for a in animals]
+    jobs = [(i, (a, tr[a], fp[a], animals, dyn)) for i, a in enumerate(animals)]
+    done: dict[int, tuple] = {}          # row index → (row, failures, warnings)
     if workers > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-            rows = list(pool.map(_row_task, jobs))
+        run_in_processes(_row_task, jobs, workers, lambda r: done.__setitem__(*r))
     else:
-        rows = [_row_task(j) for j in jobs]
-    m = np.array([r for r, _ in rows])
-    fails = [f for _, fs in rows for f in fs]
-    return CrossValidation(animals=animals, matrix=m, failures=fails,
+        done = dict(_row_task(*j) for j in jobs)
+    rows = [done[i] for i in range(len(animals))]
+    return CrossValidation(animals=animals, matrix=np.array([r[0] for r in rows]),
+                           failures=[f for r in rows for f in r[1]],
+                           warnings=[w for r in rows for w in r[2]],
                            wall_time=time.perf_counter() - t0)
 
 
-def _row_task(job):
-    return _row(*job)
+def _row_task(index, job):
+    return index, _row(*job)
 
 
 def heatmap(cv: CrossValidation, path) -> Path:

@@ -251,7 +251,7 @@ def test_reported_numbers_do_not_depend_on_what_the_process_simulated_before(tin
     trials = load_animals(tiny)[1].trials
     idf.clear_simulators()
     fresh = study.dynamic_rmse(P, trials, P.F_max)["rmse_rel"]
-    row, _ = crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])
+    row, *_ = crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])
     # far-off values (a compliant SEE, fast activation) make the re-used simulators refine
     far = P.replace(eps_see=4 * P.eps_see, tau_act=0.2 * P.tau_act)
     sims = [idf.simulator(tr, "collocation", P.pulse_width)
@@ -265,6 +265,35 @@ def test_reported_numbers_do_not_depend_on_what_the_process_simulated_before(tin
     assert crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])[0] == row
     assert row[0] == pytest.approx(fresh, rel=1e-13)
     idf.clear_simulators()
+
+
+def test_crossvalidation_names_the_pair_of_a_simulation_warning(tiny, monkeypatch):
+    """A simulation's warning (here: every one, with the edge tolerance below zero) comes
+    back with the cross-validation, naming the data's animal and the parameters' animal —
+    the warning itself names only its trial (a study printed "trial 'sin_0.50mm_3Hz_ecc':
+    attached fraction 1.7e-05 at the edge", from a worker, for an unknown pair)."""
+    from huxley_casadi import simulation
+    from problems import crossval
+
+    t = read_provenance(tiny)["truth"]["1"]
+    P = hc.Parameters(**{n: float(t[n]) for n in hc.Parameters.NAMES})
+    trials = [tr for tr in load_animals(tiny)[1].trials if tr.kind == "sinusoid"][:1]
+    # (animal 2: another F_max, so that its row differs, and another g3)
+    fits = {"1": P, "2": P.replace(g3=0.9 * P.g3, F_max=1.05 * P.F_max)}
+    cv = crossval.crossval_matrix({"1": trials, "2": trials}, fits, workers=1)
+    assert cv.warnings == []
+    # the rows in two processes: the same matrix, in the animals' order
+    cv2 = crossval.crossval_matrix({"1": trials, "2": trials}, fits, workers=2)
+    np.testing.assert_array_equal(cv2.matrix, cv.matrix)
+    assert not np.allclose(cv.matrix[0], cv.matrix[1])
+    monkeypatch.setattr(simulation, "EDGE_TOL", -1.0)
+    cv = crossval.crossval_matrix({"1": trials, "2": trials}, fits, workers=1)
+    name = trials[0].name
+    assert [w.split(": trial")[0] for w in cv.warnings] == [
+        f"data of animal {a}, parameters of animal {b}" for a in "12" for b in "12"]
+    assert all(f"trial {name!r}: attached fraction" in w for w in cv.warnings)
+    assert cv.to_dict()["warnings"] == cv.warnings
+    assert np.all(np.isfinite(cv.matrix)) and cv.matrix[0, 0] < cv.matrix[0, 1]
 
 
 def test_report_tables_hold_the_result_files(done):
@@ -378,6 +407,19 @@ def test_quick_study(tiny, tmp_path):
     assert state["tasks"]["2"]["stages"]["identification"]["status"] == "skipped"
     md = (out / "report.md").read_text()
     assert "**quick**" in md and "needs at least two identified animals" in md
+
+
+def test_the_report_lists_the_crossvalidation_warnings(done, tmp_path):
+    out = tmp_path / "study"
+    shutil.copytree(done["out"], out)
+    f = out / "crossval" / "crossval.json"
+    cv = json.loads(f.read_text())
+    assert not cv["warnings"] and "simulations warned" not in (out / "report.md").read_text()
+    w = "data of animal 1, parameters of animal 2: trial 'x': attached fraction 1.7e-05 at the edge"
+    f.write_text(json.dumps({**cv, "warnings": [w]}))
+    report.write_report(out)
+    md = (out / "report.md").read_text()
+    assert "The simulations warned:" in md and f"- {w}" in md
 
 
 def test_report_only_and_empty_directory(done, tmp_path, capsys):

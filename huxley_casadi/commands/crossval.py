@@ -49,6 +49,8 @@ def run(args) -> int:
             print(f"{a:>{max(w, 13)}} " + " ".join(f"{v:6.2f}" for v in row))
         for f in cv.failures:
             print(f"failed: {f}", file=sys.stderr)
+        for w in cv.warnings:
+            print(f"warning: {w}", file=sys.stderr)
     print(f"cross-validation: off-diagonal RMSE_rel {cv.mean:.2f} ± {cv.sd:.2f} % "
           f"({len(cv.animals)} animals, {cv.wall_time:.0f} s); wrote {paths['csv']}, "
           f"{paths['figure']}")
