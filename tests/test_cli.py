@@ -429,6 +429,7 @@ def test_acceptance_report_only_judges_finished_results(work, identified, tmp_pa
     md = doc.read_text()
     assert md.count("**pass**") == 2 and "FAIL" not in md
     assert "Animals judged: 1, 2 of the 2 in the file." in md
+    assert "(1 dynamic and 1 static start(s) per animal," in md     # (IDENT's, recorded)
     assert "| 1 | 1 | dynamic |" in md and "(F_max free)" in md
     row1 = next(ln for ln in md.splitlines() if ln.startswith("| 1 | 0."))
     assert "| 3.0 |" in row1                       # 60 s + 120 s of starts, from the CSV
