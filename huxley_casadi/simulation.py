@@ -37,8 +37,13 @@ from .trial import Trial
 METHODS = ("collocation", "idas")
 #: force-balance residual above this (× F_max) at any sample means the solve failed
 RESIDUAL_TOL = 1e-8
-#: attached fraction above this at a window edge means the window was too narrow
-EDGE_TOL = 1e-5
+#: attached fraction above this at a window edge means the window was too narrow for the
+#: force criterion of the grid (≤ 1e-3 F_max, docs/grid_convergence.md). The force error
+#: of a truncated window is ≈ 3 × that fraction × F_max (part B there, animal 5's
+#: sin_0.50mm_3Hz_ecc: fraction 4e-3, 3e-4, 2e-5 → error 1.1e-2, 9.8e-4, 5.5e-5 F_max), so
+#: 1e-4 warns from ≈ 3e-4 F_max on. (It was 1e-5, and warned on animal 5's own truth at
+#: the default window: fraction 1.7e-5, error 5.5e-5 F_max against x_hi = 7.5.)
+EDGE_TOL = 1e-4
 #: a collocation step may move the material points at most this far [h]; farther and the
 #: step is subdivided (the rates vary on the scale σ = 0.05; an unloaded CE behind a slack
 #: SEE shortens at ~50 l_CE,opt/s, i.e. ~3 h per 0.5-ms sample)

@@ -1,14 +1,19 @@
 """Simulation of the DAE (MODEL.md §6) with both integrators."""
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import huxley_casadi as hc
 from huxley_casadi import elements
+from huxley_casadi.io import load_animals
 from huxley_casadi.simulation import EDGE_TOL, RESIDUAL_TOL
 
 from conftest import isometric_trial, sinusoid_trial
 
 P1 = hc.Parameters.virtual_animal(1)
+SHIPPED = Path(__file__).resolve().parents[1] / "data" / "virtual_lab.h5"
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +34,27 @@ def test_collocation_force_balance_residual_below_1e8(trials, name, k):
     r = hc.simulate(p, trials[name])
     assert r.max_residual <= RESIDUAL_TOL * p.F_max
     assert np.all(np.isfinite(r.force))
-    # the moving window keeps its edges empty
-    assert r.n_edge.max() <= EDGE_TOL
+    # the moving window keeps its edges empty (here: well below the warning's EDGE_TOL)
+    assert r.n_edge.max() <= 1e-5
+
+
+def test_the_edge_warning_fires_where_the_window_costs_force_accuracy():
+    """Animal 5 (slow detachment, g3 = 130 s⁻¹) on its 3-Hz eccentric sinusoid: the
+    default window [-1, 5.5] h holds the force within 5.5e-5 F_max of a wider one and does
+    not warn (it did with EDGE_TOL = 1e-5: attached fraction 1.7e-5 at its edge); the window
+    [-1, 4.5] h, 1e-3 F_max off (docs/grid_convergence.md), does."""
+    P = hc.Parameters.virtual_animal(5)
+    tr = next(t for t in load_animals(SHIPPED)[5].trials if t.name == "sin_0.50mm_3Hz_ecc")
+    runs = {}
+    for x_hi in (4.5, 5.5, 7.5):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            runs[x_hi] = hc.simulate(P, tr, x_hi=x_hi, jit=False)
+        edge = [w for w in caught if "edge of the bond-length grid" in str(w.message)]
+        assert bool(edge) == (x_hi == 4.5), (x_hi, runs[x_hi].n_edge.max())
+    err = {x: np.max(np.abs(runs[x].force - runs[7.5].force)) / P.F_max for x in (4.5, 5.5)}
+    assert err[5.5] < 1e-4 < 3e-4 < err[4.5]
+    assert runs[5.5].n_edge.max() > 1e-5 and runs[4.5].n_edge.max() > EDGE_TOL
 
 
 def test_idas_and_collocation_agree(trials):
