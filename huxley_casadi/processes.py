@@ -9,8 +9,8 @@ already handed to a worker — the pool queues one task beyond its workers, and 
 whose task returned on the interrupt takes the next one. A study interrupted at 23:21 on
 2026-12-17 started animal 7's identification after the Ctrl-C and did not return.
 Here an exception in the caller (Ctrl-C included) cancels the tasks not started and stops
-the workers at once (SIGTERM, then SIGKILL); what a task finished is kept by its own checkpoint (written after
-every finished start).
+the workers at once (SIGTERM, then SIGKILL); what a task finished is kept by its own
+checkpoint (written after every finished start).
 """
 from __future__ import annotations
 
