@@ -26,9 +26,13 @@ def run_in_processes(fn: Callable, tasks: Iterable[Sequence[Any]], workers: int,
     processes, and ``on_result(value)`` in this process as each one finishes (in the order
     they finish). An exception of a task is raised here, from its result; an exception here
     (from ``on_result``, or KeyboardInterrupt) cancels the rest and terminates the workers
-    before it propagates."""
+    before it propagates. With one worker or one task, all runs in this process, in order."""
     tasks = [tuple(a) for a in tasks]
-    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))),
+    if workers <= 1 or len(tasks) <= 1:
+        for a in tasks:
+            on_result(fn(*a))
+        return
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)),
                                mp_context=multiprocessing.get_context("spawn"))
     try:
         pending = {pool.submit(fn, *a) for a in tasks}

@@ -470,14 +470,6 @@ def _task_guard(spec: dict) -> dict:
 # ---------------------------------------------------------------------------------------
 # running the tasks
 # ---------------------------------------------------------------------------------------
-def _run_local(specs, workers, on_done):
-    if workers > 1 and len(specs) > 1:
-        run_in_processes(_task_guard, [(s,) for s in specs], workers, on_done)
-    else:
-        for s in specs:
-            on_done(_task_guard(s))
-
-
 def _run_dask(specs, address, on_done):
     try:
         from dask.distributed import Client, as_completed
@@ -640,7 +632,7 @@ def run(options: StudyOptions, stream=None) -> StudySummary:
         if o.scheduler:
             _run_dask(specs, o.scheduler, on_done)
         else:
-            _run_local(specs, o.workers, on_done)
+            run_in_processes(_task_guard, [(s,) for s in specs], o.workers, on_done)
     except KeyboardInterrupt:
         say("interrupted: finished starts and animals are kept; rerun the same command to "
             "resume")

@@ -132,10 +132,7 @@ def crossval_matrix(trials: Mapping, fits: Mapping, *, workers: int = 1) -> Cros
     dyn = [{n: getattr(fp[a], n) for n in DYNAMIC} for a in animals]
     jobs = [(i, (a, tr[a], fp[a], animals, dyn)) for i, a in enumerate(animals)]
     done: dict[int, tuple] = {}          # row index → (row, failures, warnings)
-    if workers > 1:
-        run_in_processes(_row_task, jobs, workers, lambda r: done.__setitem__(*r))
-    else:
-        done = dict(_row_task(*j) for j in jobs)
+    run_in_processes(_row_task, jobs, workers, lambda r: done.__setitem__(*r))
     rows = [done[i] for i in range(len(animals))]
     return CrossValidation(animals=animals, matrix=np.array([r[0] for r in rows]),
                            failures=[f for r in rows for f in r[1]],

@@ -1,6 +1,5 @@
 """Simulation of the DAE (MODEL.md §6) with both integrators."""
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +10,9 @@ from huxley_casadi.io import load_animals
 from huxley_casadi.simulation import EDGE_TOL, RESIDUAL_TOL
 
 from conftest import isometric_trial, sinusoid_trial
+from test_cli import SHIPPED
 
 P1 = hc.Parameters.virtual_animal(1)
-SHIPPED = Path(__file__).resolve().parents[1] / "data" / "virtual_lab.h5"
 
 
 @pytest.fixture(scope="module")
