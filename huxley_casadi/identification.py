@@ -43,7 +43,7 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -497,6 +497,11 @@ class Evaluator:
         except KeyboardInterrupt:
             self.interrupted = True
 
+    @property
+    def last_full(self) -> Evaluation | None:
+        """The last evaluation with the Jacobian (None before the first)."""
+        return self._full
+
     def __call__(self, z, jacobian: bool = True) -> Evaluation:
         if self.interrupted:
             return Evaluation(z=np.asarray(z, dtype=float).ravel(), ok=False, message="interrupted")
@@ -771,13 +776,17 @@ class StartResult:
     history: list[float] = field(default_factory=list)
     interrupted: bool = False
     n_value: int = 0             # evaluations of the cost alone (line-search trial points)
+    #: the start's last evaluation with the Jacobian, when it was at the end point: the
+    #: fit's summary re-uses it instead of evaluating there again (in memory only: not in
+    #: :meth:`to_dict`, so a start resumed from a checkpoint has none)
+    final: Evaluation | None = field(default=None, repr=False, compare=False)
 
     @property
     def failed(self) -> bool:
         return not self.accepted
 
     def to_dict(self) -> dict:
-        return jsonable(asdict(self))
+        return jsonable({f.name: getattr(self, f.name) for f in fields(self) if f.name != "final"})
 
     @classmethod
     def from_dict(cls, d: Mapping) -> "StartResult":
@@ -849,6 +858,8 @@ def _start_result(ev: Evaluator, index: int, z0, z, status: str, message: str,
     ``Failed_Final_Evaluation``), the evaluator's counts, the wall time since ``t0``."""
     space = ev.problem.space
     last = ev(z, jacobian=False)
+    full = ev.last_full
+    final = full if full is not None and full.ok and np.array_equal(full.z, z) else None
     if not last.ok:
         message = message or last.message
         if status in SUCCESS + ACCEPTABLE:
@@ -863,7 +874,7 @@ def _start_result(ev: Evaluator, index: int, z0, z, status: str, message: str,
                        n_fd=ev.stats["n_fd"], wall_time=time.perf_counter() - t0,
                        eval_time=ev.stats["eval_time"], sim_time=ev.stats["sim_time"],
                        message=message, history=list(history), interrupted=interrupted,
-                       n_value=ev.stats["n_value"])
+                       n_value=ev.stats["n_value"], final=final)
 
 
 def _solve_trf(problem: LeastSquaresProblem, z0, index: int, n_starts: int, *,
@@ -1115,18 +1126,24 @@ def fit(problem: LeastSquaresProblem, starts, *, workers: int = 1, scheduler: st
         checkpoint: Checkpoint | None = None, progress: bool = False, stream=None) -> FitResult:
     """Solve from every start, take the best accepted one, and check it.
 
-    At the optimum: one more evaluation for the residual Jacobian (identifiability), and
-    a plain simulation of every trial, which raises if any force-balance residual exceeds
-    1e-8 F_max (``Simulator`` verifies every sample); the largest is reported.
+    At the optimum: the residual Jacobian (identifiability) — the best start's own last
+    evaluation where it was at the end point (:attr:`StartResult.final`), else one more
+    evaluation there (a start resumed from a checkpoint) — and a plain simulation of
+    every trial, which raises if any force-balance residual exceeds 1e-8 F_max
+    (``Simulator`` verifies every sample); the largest is reported.
     """
     t0 = time.perf_counter()
     results = run_starts(problem, starts, workers=workers, scheduler=scheduler,
                          checkpoint=checkpoint, progress=progress, stream=stream)
     best = best_start(results)
-    z = problem.space.to_z(best.values)
+    e = best.final
+    z = e.z if e is not None else problem.space.to_z(best.values)
+    for r in results:        # (the Jacobians and forces are not kept with the result)
+        r.final = None
     P = problem.params(z)
     ev = Evaluator(problem)
-    e = ev(z)
+    if e is None:
+        e = ev(z)
     ident = None
     if e.ok and e.J.shape[0] > e.J.shape[1]:
         rs = problem.residual.row_scale() if hasattr(problem.residual, "row_scale") else None

@@ -640,6 +640,46 @@ def test_resume_from_checkpoint_after_ctrl_c(tmp_path, monkeypatch, dyn_problem,
     assert idf.Checkpoint(path).finished(other, starts) == {}
 
 
+@pytest.mark.parametrize("solver", ["ipopt", "trf"])
+def test_the_fit_summary_reuses_the_best_starts_last_jacobian(tmp_path, monkeypatch, dyn_problem,
+                                                            near_truth_fit, solver):
+    """The summary's Jacobian (identifiability) is the best start's own last evaluation at
+    its end point: no sensitivity pass after the starts, and the Fisher information of a
+    fresh evaluation there. A start taken from a checkpoint has none: the summary then
+    evaluates, to the same result."""
+    z_true = near_truth_fit[1]
+    pb = dataclasses.replace(dyn_problem, solver=solver)
+    z0 = z_true + np.log([1.05, 0.95, 1.05, 0.95, 1.05, 1.05])
+    phase, calls = ["starts"], []
+    real_evaluate, real_run_starts = idf.Evaluator._evaluate, idf.run_starts
+
+    def evaluate(self, z, jacobian=True):
+        calls.append((phase[0], jacobian))
+        return real_evaluate(self, z, jacobian)
+
+    def run_starts(*a, **k):
+        out = real_run_starts(*a, **k)
+        phase[0] = "summary"
+        return out
+
+    monkeypatch.setattr(idf.Evaluator, "_evaluate", evaluate)
+    monkeypatch.setattr(idf, "run_starts", run_starts)
+    ckpt = tmp_path / "ckpt.json"
+    res = idf.fit(pb, z0[None, :], checkpoint=idf.Checkpoint(ckpt))
+    assert ("starts", True) in calls and ("summary", True) not in calls
+    assert res.starts[0].final is None                  # not kept with the result
+    assert "final" not in json.loads(ckpt.read_text())["problems"][pb.key]["starts"]["0"]
+    # the same start from the checkpoint: the summary evaluates, and agrees
+    phase[0], calls[:] = "starts", []
+    again = idf.fit(pb, z0[None, :], checkpoint=idf.Checkpoint(ckpt))
+    assert calls == [("summary", True)]
+    a, b = res.identifiability, again.identifiability
+    assert np.all(np.isfinite(a.fim)) and a.n_obs == b.n_obs
+    np.testing.assert_allclose(a.fim, b.fim, rtol=1e-6)
+    np.testing.assert_allclose(a.se, b.se, rtol=1e-6)
+    assert res.rmse == pytest.approx(again.rmse, rel=1e-9)
+
+
 def test_starts_in_spawned_processes_match_serial(dyn_problem, near_truth_fit):
     z_true = near_truth_fit[1]
     starts = np.array([z_true + 0.1, z_true - 0.1])
