@@ -40,6 +40,11 @@ Two Newton variants give the same step:
 ``"rootfinder"`` (robust)
     CasADi's ``rootfinder`` (Newton to ``abstol``, derivatives by the implicit function
     theorem), every normal evaluated.
+
+The sensitivity steps of one sample per step are, by default, those of
+:class:`~huxley_casadi.collocation_loop.LoopStepper`: the same step with the per-point
+work in loops, whose compiled code does not grow with the window
+(``simulation.SENS_LAYOUT``; docs/numerics.md).
 """
 from __future__ import annotations
 
@@ -86,6 +91,22 @@ SENS_DIRECTIONS = 3
 #: window has 131) get the split sensitivity step; smaller ones keep the fused one, ~15 %
 #: faster to run (measured at Δξ = 0.025 h: 16.3 s against 18.8 s for a 4200-step trial)
 SENS_FUSE_POINTS = 200
+
+
+def collocation_solve(n0, alpha, beta, dt):
+    """The stage values (N1, N2) of material points: Eqn 7 is linear in n, so the Radau
+    IIA equations of a point are the 2 × 2 system (I + dt A diag(β)) N = n0 + dt A α, with
+    α = q f_isom f and β = f + g at the two stages, solved by Cramer's rule (elementwise:
+    one point or a vector of them)."""
+    (a11, a12), (a21, a22) = _A
+    m11 = 1 + dt * a11 * beta[0]
+    m12 = dt * a12 * beta[1]
+    m21 = dt * a21 * beta[0]
+    m22 = 1 + dt * a22 * beta[1]
+    r1 = n0 + dt * (a11 * alpha[0] + a12 * alpha[1])
+    r2 = n0 + dt * (a21 * alpha[0] + a22 * alpha[1])
+    det = m11 * m22 - m12 * m21
+    return (r1 * m22 - m12 * r2) / det, (m11 * r2 - m21 * r1) / det
 
 
 class RadauStepper:
@@ -166,24 +187,31 @@ class RadauStepper:
                                                and params.x_split == self.x_split)
 
     # -- per-point pieces ---------------------------------------------------------------
+    def kink_pattern(self, xc: float) -> tuple[str, str]:
+        """The pruning of a point anchored at ``xc``: for the kinks at x = 0 and x = 1,
+        whether its normals are exactly 0 ("0"), exactly 1 ("1") or evaluated ("erf")
+        anywhere within ``band`` of the anchor."""
+        tail = _TAIL * self.sigma
+        out = []
+        for kink in (0.0, 1.0):
+            d_lo, d_hi = xc - self.band - kink, xc + self.band - kink
+            out.append("0" if d_hi < -tail else "1" if d_lo > tail else "erf")
+        return out[0], out[1]
+
     def _normals(self, x, sig):
         """(Φa, Φb, φa, φb) at the window points, pruned where exactly 0/1 (unrolled)."""
         if self.newton == "rootfinder":
             return rates.normals(x, sig)
         centres = self.model.grid.x_lo + self.model.grid.offsets
-        tail = _TAIL * self.sigma
         out = [[], [], [], []]
         for j, xc in enumerate(centres):
             xj = x[j]
-            for kink, (iP, ip) in ((0.0, (0, 2)), (1.0, (1, 3))):
-                d_lo, d_hi = xc - self.band - kink, xc + self.band - kink
-                if d_hi < -tail:
-                    out[iP].append(0.0), out[ip].append(0.0)
-                elif d_lo > tail:
-                    out[iP].append(1.0), out[ip].append(0.0)
-                else:
+            for kink, (iP, ip), kind in zip((0.0, 1.0), ((0, 2), (1, 3)), self.kink_pattern(xc)):
+                if kind == "erf":
                     u = (xj - kink) / sig
                     out[iP].append(Phi(u)), out[ip].append(phi(u))
+                else:
+                    out[iP].append(float(kind)), out[ip].append(0.0)
         return tuple(ca.vertcat(*v) for v in out)
 
     def _split_weight(self, x, sig, x_split):
@@ -218,17 +246,7 @@ class RadauStepper:
             fgs.append((f, g))
             alpha.append(q[i] * fiso * f)                              # Eqn 7 input
             beta.append(f + g)
-        (a11, a12), (a21, a22) = _A
-        # (I + dt A diag(β)) N = n0 + dt A α, per point, by Cramer's rule
-        m11 = 1 + dt * a11 * beta[0]
-        m12 = dt * a12 * beta[1]
-        m21 = dt * a21 * beta[0]
-        m22 = 1 + dt * a22 * beta[1]
-        r1 = n0 + dt * (a11 * alpha[0] + a12 * alpha[1])
-        r2 = n0 + dt * (a21 * alpha[0] + a22 * alpha[1])
-        det = m11 * m22 - m12 * m21
-        N1 = (r1 * m22 - m12 * r2) / det
-        N2 = (m11 * r2 - m21 * r1) / det
+        N1, N2 = collocation_solve(n0, alpha, beta, dt)
         # bridges in the reservoir sit at x = ξ + k l_CE: moment A1 + k l_CE A0
         mom = [0.0, 0.0] if A is None else [A[i][1] + k * lce[i] * A[i][0] for i in range(2)]
         # the pruned rates serve M₀ at the current phase too (Eqn 10, model.isometric_moment)
@@ -260,6 +278,13 @@ class RadauStepper:
             down = ca.if_else(on, sh_dn, down)
         return ca.if_else(m >= 0, up, down)
 
+    def _shift_count(self, z, c):
+        """The whole cells m by which the window is re-anchored at the start of a step, so
+        that point 0 sits at x_lo (bounded by ``max_shift``), for l̃_CE = z and anchor c."""
+        mdl = self.model
+        drift = (mdl.x_per_m * z * mdl.P["l_ce_opt"] - c - mdl.grid.x_lo) / mdl.grid.dxi
+        return ca.fmin(ca.fmax(ca.floor(drift + 0.5), -self.max_shift), self.max_shift)
+
     def _pre(self, X, U):
         """Re-anchoring, γ and q at the stages, l_MTC at the stages, predictor (SX)."""
         mdl = self.model
@@ -270,9 +295,7 @@ class RadauStepper:
         stim, xb, dt = U[0], U[1], U[2]
         a = U[3:7]
         k = mdl.x_per_m
-        # re-anchor by whole cells so that point 0 sits at x_lo (bounded per step)
-        drift = (k * z * P["l_ce_opt"] - c - mdl.grid.x_lo) / mdl.grid.dxi
-        m = ca.fmin(ca.fmax(ca.floor(drift + 0.5), -self.max_shift), self.max_shift)
+        m = self._shift_count(z, c)
         # points leaving at the left (m < 0: old points 0 … −m−1) join the reservoir. Below
         # x_lo ≤ −8.5σ, f = 0 and g = g2 exactly, so their attached mass decays as
         # e^{−g2 t} whatever x: two moments in the material coordinate ξ = jΔξ − c carry
@@ -570,6 +593,13 @@ class RadauStepper:
             dX_new, dforce = self._implicit_chain(T_Z, ca.horzcat(*T_P), nx)
             body = ca.Function("sens_body", [Zm, Xm, Sm, Um, pm],
                                [Xn, ca.vec(dX_new), yn, self._dforce_out(dforce)])
+        return self._sens_step_of(body, X, S, U, p, pre, Zs, res_s, fuse)
+
+    def _sens_step_of(self, body, X, S, U, p, pre, Zs, res_s, fuse) -> ca.Function:
+        """The sensitivity step (XS, U, p) → (XS⁺, y) around ``body`` (Z, X, S, U, p) →
+        (X⁺, vec dX⁺/dθ, y, d force/dθ): Newton first, the refinement branch of
+        :meth:`_adaptive`, and the state and its sensitivities in one vector."""
+        nx, nth = self.n_state, S.shape[1]
         nres = self.output_names.index("newton_res")
         (Xn, dXn, yn, dF, taken), (Xm, Sm, Um, pm) = self._adaptive(
             "radau_sens", [X, S, U, p], body, (2, nres), X, U, p, pre, Zs, res_s, fuse=fuse)

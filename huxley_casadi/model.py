@@ -112,7 +112,12 @@ class HuxleyModel:
         """
         f, g = self.rates_at(x) if fg is None else fg
         M0 = isometric_moment(f, g, x, self.grid.dxi)
-        return self.P["F_max"] * (self.grid.dxi * ca.dot(n, x) + moment) / M0
+        return self.ce_force_from_sums(self.grid.dxi * ca.dot(n, x), M0, moment)
+
+    def ce_force_from_sums(self, nx, M0, moment=0.0):
+        """Eqn 10 from its two sums over the points, ``nx`` = Δξ Σ n_j x_j and ``M0`` =
+        Δξ Σ n_iso(x_j) x_j (:func:`isometric_moment`); ``moment`` as in :meth:`ce_force`."""
+        return self.P["F_max"] * (nx + moment) / M0
 
     def force_balance(self, n, l_ce, l_mtc, x, moment=0.0, fg=None, f_ce=None):
         """The algebraic equation of the DAE, scaled by F_max (MODEL.md §6, Eqn 2):

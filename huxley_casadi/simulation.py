@@ -27,6 +27,7 @@ import numpy as np
 from . import elements
 from .errors import SolverFailure
 from .collocation import RadauStepper
+from .collocation_loop import LoopStepper
 from .grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
 from .idas import make_integrator
 from .jit import compile_many, compiled, source_hash
@@ -99,13 +100,25 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
     return HuxleyModel(BondGrid(dxi=dxi, x_lo=0.0, x_hi=(n_points - 1) * dxi))
 
 
+#: the layout of the sensitivity steps of one sample per step: "loop" (the per-point work
+#: in loops, ``collocation_loop.LoopStepper``: code that does not grow with the window) or
+#: "unrolled" (``RadauStepper``'s straight-line SX). Measured by
+#: ``scripts/benchmark_loop_step.py`` (docs/numerics.md); the steps over several samples
+#: have the unrolled layout only
+SENS_LAYOUT = "loop"
+
+
 @lru_cache(maxsize=16)
 def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str,
              outputs: str = "all", iterations: int = NEWTON_ITERATIONS,
-             chord: int = CHORD_ITERATIONS, samples: int = 1) -> RadauStepper:
+             chord: int = CHORD_ITERATIONS, samples: int = 1,
+             layout: str | None = None) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
-    return RadauStepper(model, max_shift=max_shift, newton=newton, outputs=outputs,
-                        iterations=iterations, chord=chord, samples=samples)
+    layout = layout or SENS_LAYOUT
+    loop = layout == "loop" and newton == "unrolled" and outputs == "force" and samples == 1
+    return (LoopStepper if loop else RadauStepper)(
+        model, max_shift=max_shift, newton=newton, outputs=outputs, iterations=iterations,
+        chord=chord, samples=samples)
 
 
 @lru_cache(maxsize=32)

@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     import casadi as ca
     import huxley_casadi as hc
     from huxley_casadi import collocation, io, jit
+    from huxley_casadi.collocation_loop import LoopStepper
     from problems import joint as jp
 
     cc = jit.compiler()
@@ -56,9 +57,13 @@ def main(argv=None) -> int:
     version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
     print(f"# compile cost of the sensitivity steps, grid Δξ = {args.dxi:g} h")
     print()
-    print(f"window {st.N} points ({'fused' if st.N <= collocation.SENS_FUSE_POINTS else 'split'} "
-          f"step, SENS_FUSE_POINTS {collocation.SENS_FUSE_POINTS}, SENS_DIRECTIONS "
-          f"{collocation.SENS_DIRECTIONS}); flags {' '.join(jit.DEFAULT_FLAGS)}; {version}; "
+    if isinstance(st, LoopStepper):
+        layout = "loop layout: collocation_loop.LoopStepper"
+    else:
+        layout = (f"unrolled layout, {'fused' if st.N <= collocation.SENS_FUSE_POINTS else 'split'} "
+                  f"step, SENS_FUSE_POINTS {collocation.SENS_FUSE_POINTS}, SENS_DIRECTIONS "
+                  f"{collocation.SENS_DIRECTIONS}")
+    print(f"window {st.N} points ({layout}); flags {' '.join(jit.DEFAULT_FLAGS)}; {version}; "
           f"CasADi {ca.__version__}; {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.2f} at start; cache {cache}")
     print()

@@ -206,12 +206,16 @@ def _largest_c_function(fun) -> int:
 
 
 def test_split_sensitivity_step_equals_the_fused_one(trials, monkeypatch):
-    """Fine grids get the sensitivity step split into smaller functions (less compiler
-    time and memory); forced onto the default grid, it must give the fused step's numbers
-    over steps with stimulation, and its longest C function must be much shorter."""
-    from huxley_casadi import collocation
+    """In the unrolled layout (``simulation.SENS_LAYOUT = "unrolled"``), fine grids get
+    the sensitivity step split into smaller functions (less compiler time and memory);
+    forced onto the default grid, it must give the fused step's numbers over steps with
+    stimulation, and its longest C function must be much shorter."""
+    from huxley_casadi import collocation, simulation
     sim = hc.Simulator(trials["con"])
-    st = sim.sens_stepper
+    ls = sim.sens_stepper
+    st = simulation._stepper(ls.N, sim.dxi, sim.x_lo, ls.max_shift, "unrolled", "force",
+                             ls.iterations, ls.chord, 1, "unrolled")
+    assert type(st) is collocation.RadauStepper
     assert st.N <= collocation.SENS_FUSE_POINTS          # the default grid stays fused
     theta = ("f1", "g2", "tau_act", "kappa")             # two groups: 3 and 1 directions
     fused = st.sensitivity_step(theta)
@@ -317,3 +321,47 @@ def test_substep_grid_is_linspace_per_interval_bit_for_bit():
         ref = np.concatenate([np.linspace(g[i], g[i + 1], k + 1)[:-1] for i, k in enumerate(m)]
                              + [g[-1:]])
         assert np.array_equal(substep_grid(g, m), ref)
+
+
+
+def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_numbers():
+    """collocation_loop.LoopStepper (the default layout of the one-sample sensitivity
+    steps, simulation.SENS_LAYOUT) computes RadauStepper.sensitivity_step with its
+    per-point work in loops: the same states, forces and sensitivities within rounding, on
+    300 steps of a concentric sinusoid with a stimulus train (CasADi's virtual machine, no
+    compiler). The default grid and a finer one (other pruning runs)."""
+    from huxley_casadi import simulation
+    from huxley_casadi.collocation import RadauStepper
+    from huxley_casadi.collocation_loop import LoopStepper
+
+    p = hc.Parameters.virtual_animal(1)
+    tr = sinusoid_trial(p, amplitude=0.5e-3, frequency=2.0, n_pulses=5, phase="con", cycles=1)
+    theta = ("f1", "tau_act", "l_see_slack")
+    for dxi in (0.05, 0.0375):
+        sim = hc.Simulator(tr, dxi=dxi, jit=False)
+        r = sim.run(p)
+        ref = sim.stepper
+        assert simulation.SENS_LAYOUT == "loop" and isinstance(sim.sens_stepper, LoopStepper)
+        kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
+                  chord=ref.chord)
+        n = 300
+        X0 = ref.initial_state(r.l_ce[0] / p.l_ce_opt, r.gamma[0], p)
+        XS0 = np.concatenate([X0, np.zeros(ref.n_state * len(theta))])
+        U, pv = sim.Ustep[:, :n], p.to_vector()
+        (Xa, ya), (Xb, yb) = (
+            [np.asarray(v) for v in cls(ref.model, **kw).sensitivity_step(theta)
+             .mapaccum("traj", n)(XS0, U, pv)] for cls in (RadauStepper, LoopStepper))
+        assert np.ptp(ya[0]) > 0.05 * p.F_max                 # the force moves in these steps
+        assert np.all(np.max(np.abs(ya[-3:]), axis=1) > 0)    # d force/dθ are not zero
+        # the force, its derivatives and the state to rounding: the loop layout sums over
+        # the points run by run, in another order (measured: at most 1.3e-12 of a row's
+        # largest value over these 300 steps); the force-balance and Newton residuals are
+        # themselves rounding, so they are bounded absolutely
+        names = list(sim.sens_stepper.output_names)
+        noise = [names.index("residual"), names.index("newton_res")]
+        keep = [i for i in range(ya.shape[0]) if i not in noise]
+        scale = np.max(np.abs(ya[keep]), axis=1, keepdims=True)
+        assert np.all(np.abs(yb[keep] - ya[keep]) <= 1e-11 * scale)
+        assert np.max(np.abs(yb[noise[0]])) <= 1e-10 * p.F_max
+        assert np.max(np.abs(yb[noise[1]])) <= 1e-10
+        np.testing.assert_allclose(Xb, Xa, rtol=0, atol=1e-11 * np.max(np.abs(Xa)))
