@@ -256,11 +256,13 @@ class RadauStepper:
 
     def _shift(self, n, m):
         """Point j takes the value of point j − m (|m| ≤ max_shift); entering points get 0.
+        ``n``: SX or MX, one column per quantity (the loop layout shifts the sensitivities'
+        rows too).
 
         A barrel shifter: one conditional shift by 2^b per bit of |m|, in each direction,
         so the cost grows with log2(max_shift), not with max_shift.
         """
-        N = self.N
+        N, nc = self.N, n.shape[1]
         bits = max(1, int(np.ceil(np.log2(self.max_shift + 1))))
         am = ca.fabs(m)
         up, down = n, n
@@ -270,10 +272,10 @@ class RadauStepper:
             on = rest >= s
             rest = rest - ca.if_else(on, s, 0)
             if s < N:
-                sh_up = ca.vertcat(ca.DM.zeros(s), up[: N - s])
-                sh_dn = ca.vertcat(down[s:], ca.DM.zeros(s))
+                sh_up = ca.vertcat(ca.DM.zeros(s, nc), up[: N - s, :])
+                sh_dn = ca.vertcat(down[s:, :], ca.DM.zeros(s, nc))
             else:
-                sh_up = sh_dn = ca.DM.zeros(N)
+                sh_up = sh_dn = ca.DM.zeros(N, nc)
             up = ca.if_else(on, sh_up, up)
             down = ca.if_else(on, sh_dn, down)
         return ca.if_else(m >= 0, up, down)

@@ -220,24 +220,6 @@ class LoopStepper(RadauStepper):
                 ca.Function("newton_update", [Z, G, J], [self._update(Z, G, J)]))
 
     # -- the step in MX -----------------------------------------------------------------
-    def _shift_rows(self, A, m):
-        """:meth:`RadauStepper._shift` of the rows of A (MX, any number of columns)."""
-        N, nc = self.N, A.shape[1]
-        bits = max(1, int(np.ceil(np.log2(self.max_shift + 1))))
-        up, down, rest = A, A, ca.fabs(m)
-        for b in reversed(range(bits)):
-            s = 2 ** b
-            on = rest >= s
-            rest = rest - ca.if_else(on, s, 0)
-            if s < N:
-                sh_up = ca.vertcat(ca.MX.zeros(s, nc), up[: N - s, :])
-                sh_dn = ca.vertcat(down[s:, :], ca.MX.zeros(s, nc))
-            else:
-                sh_up = sh_dn = ca.MX.zeros(N, nc)
-            up = ca.if_else(on, sh_up, up)
-            down = ca.if_else(on, sh_dn, down)
-        return ca.if_else(m >= 0, up, down)
-
     def _pre_mx(self, X, U, p, S=None, Dp=None):
         """(shifted n, pre-step scalars Q) at the start of a step (MX); with the
         sensitivities S and dp/dθ = Dp, also their derivatives (N × nθ, 16 × nθ)."""
@@ -251,7 +233,7 @@ class LoopStepper(RadauStepper):
         leaving = mask * n * dxi
         L0, L1 = ca.sum1(leaving), ca.dot(leaving, j * dxi - xs[2])
         xs2 = ca.vertcat(xs[:3], xs[3] + L0, xs[4] + L1, xs[5])
-        n_shifted = self._shift_rows(n, m)
+        n_shifted = self._shift(n, m)
         pq = self.model.p
         if S is None:
             return n_shifted, ca.Function("pre_scalars", [xq, Uq, pq], [Q_expr])(xs2, U, p)
@@ -265,7 +247,7 @@ class LoopStepper(RadauStepper):
         fwd = ca.Function("pre_scalars_fwd", [xq, Uq, pq, dxq, dpq],
                           [Q_expr, ca.jtimes(Q_expr, ca.vertcat(xq, pq), ca.vertcat(dxq, dpq))])
         Q, dQ = fwd(xs2, U, p, dxs2, Dp)
-        return n_shifted, Q, self._shift_rows(dn, m), dQ
+        return n_shifted, Q, self._shift(dn, m), dQ
 
     def _newton_base(self, X, U, p, pre, Zs, res_s):
         """In MX (the sensitivity step): the same iterations as the unrolled step's, with
