@@ -23,7 +23,7 @@ with the window:
 
 Only the sensitivity step (force outputs, one sample per step) is laid out this way;
 the plain step, whose code fits the cache, stays :class:`RadauStepper`'s (measured
-faster, ``scripts/benchmark_loop_step.py``).
+faster: docs/numerics.md, "The sensitivity step in loops").
 """
 from __future__ import annotations
 
