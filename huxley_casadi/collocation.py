@@ -617,17 +617,34 @@ class RadauStepper:
         return dforce.T if self.samples == 1 else ca.vec(dforce.T)
 
     @staticmethod
-    def _implicit_chain(T_Z, T_P, nx: int):
-        """dX⁺/dθ and d force⁺/dθ from the directional derivatives of [G; X⁺; force] along
-        Z (``T_Z``, 2 columns) and along [S; dp/dθ] (``T_P``): dZ = −G_Z⁻¹ (G_X S + G_θ)."""
-        G_Z = T_Z[:2, :]
+    def _dZ(G_Z, G_P):
+        """dZ = −G_Z⁻¹ G_P (the implicit function theorem; G_Z is 2 × 2)."""
         det = G_Z[0, 0] * G_Z[1, 1] - G_Z[0, 1] * G_Z[1, 0]
         inv = ca.horzcat(ca.vertcat(G_Z[1, 1], -G_Z[1, 0]),
                          ca.vertcat(-G_Z[0, 1], G_Z[0, 0])) / det
-        dZ = -ca.mtimes(inv, T_P[:2, :])                   # implicit function theorem
+        return -ca.mtimes(inv, G_P)
+
+    @classmethod
+    def _implicit_chain(cls, T_Z, T_P, nx: int):
+        """dX⁺/dθ and d force⁺/dθ from the directional derivatives of [G; X⁺; force] along
+        Z (``T_Z``, 2 columns) and along [S; dp/dθ] (``T_P``): dZ = −G_Z⁻¹ (G_X S + G_θ)."""
+        dZ = cls._dZ(T_Z[:2, :], T_P[:2, :])
         dX_new = ca.mtimes(T_Z[2:2 + nx, :], dZ) + T_P[2:2 + nx, :]
         dforce = ca.mtimes(T_Z[2 + nx:, :], dZ) + T_P[2 + nx:, :]
         return dX_new, dforce
+
+    def sens_state(self, X, S) -> np.ndarray:
+        """[X; vec(S)] (S = dX/dθ, n_state × nθ, by columns): the XS of
+        :meth:`sensitivity_step`."""
+        return np.concatenate([X, np.asarray(S).ravel(order="F")])
+
+    def split_sens_state(self, XS, nth: int) -> tuple[np.ndarray, np.ndarray]:
+        """(X, S) from an XS of :meth:`sens_state`'s layout (S: n_state × nθ, and a last
+        axis of steps if XS has one)."""
+        nx = self.n_state
+        XS = np.asarray(XS)
+        S = XS[nx:].reshape(nth, nx, *XS.shape[1:])
+        return XS[:nx], np.moveaxis(S, 0, 1)
 
     def trajectory(self, n_steps: int) -> ca.Function:
         """(X0, U[7 × n_steps], p) → (X[:, n_steps], y[:, n_steps]) by ``mapaccum``."""

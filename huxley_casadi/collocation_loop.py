@@ -15,8 +15,15 @@ with the window:
   direction of the sensitivity step, in the same call: CasADi's AD through a call would
   map the one-direction derivative over repeated inputs, once per direction;
 * the maps accumulate the points' terms of the sums themselves (``reduce_out``); the
-  window's shift of n and of its sensitivities, the reservoir sums and the
-  implicit-function chain are MX vector operations (loops too);
+  reservoir sums and the implicit-function chain are MX vector operations (loops too),
+  and the window's shift of n and of its sensitivities is one copy, in a run-time case
+  per shift;
+* the state's sensitivities are stored point by point (:meth:`LoopStepper.sens_state`),
+  so a run's seeds are one contiguous block and the chain needs no transposes; the
+  pre-step is computed once for Newton and the post-step; and seeds known when the step
+  is built (those of the parameters among the shared inputs, Newton's along Z) are
+  constants of the point functions, not inputs — a map copies its shared inputs once per
+  point (docs/numerics.md, "The loop step's glue");
 * the scalar parts (re-anchoring count, γ, q, l_MTC at the stages, the force balance of
   Eqn 2 from the sums, the post-step) are small SX functions called from MX, built from
   the same library pieces as the unrolled step.
@@ -32,12 +39,18 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from . import elements, rates
+from . import collocation, elements, rates
 from ._math import Phi, phi
 from .collocation import RadauStepper, collocation_solve
 
 #: shared inputs of a point function: Z (2), c, k, q·f_isom (2), dt, f1, g1, g2, g3, σ, l_CE,opt
 _N_SHARED = 13
+#: of these, the ones whose derivatives are passed to the point functions at run time:
+#: Z, c, k, q·f_isom. dt comes from the input U (no derivative); the parameters' seeds are
+#: known when the step is built (:meth:`LoopStepper._param_seeds`)
+_N_VARYING = 6
+#: the parameters among the shared inputs
+_SHARED_PARAMS = ("f1", "g1", "g2", "g3", "sigma", "l_ce_opt")
 #: scalar quantities of the pre-step: c, k, q (2), l_MTC (2), dt, reservoir moments at the
 #: two stages (4), l̃_CE, dl̃_CE/dt, γ at the step's end, the predictor Z0 (2)
 _N_PRE = 16
@@ -93,53 +106,96 @@ class LoopStepper(RadauStepper):
         N1, N2 = collocation_solve(n0, alpha, beta, dt)
         return off, n0, sh, N2, ca.vertcat(N1 * xs[0], N2 * xs[1], iso[0], iso[1])
 
-    def _point_maps(self, D: int) -> list[tuple[int, int, ca.Function]]:
-        """Per run: the point function mapped over the run's points, with ``D`` forward
-        directions (inputs off, n0, shared, dn0 [1 × D], dshared [13 × D]; outputs N2,
-        the sum terms, dN2 [1 × D], their derivatives [4 × D]), or none (D = 0). The sum
-        terms and their derivatives are summed over the run by the map itself."""
-        key = f"_maps_{D}"
+    @staticmethod
+    def _param_seeds(theta: tuple[str, ...]) -> ca.DM:
+        """d(shared parameters)/dθ: (6 × nθ), ones where a shared parameter is in θ."""
+        seeds = ca.DM.zeros(len(_SHARED_PARAMS), len(theta))
+        for j, name in enumerate(theta):
+            if name in _SHARED_PARAMS:
+                seeds[_SHARED_PARAMS.index(name), j] = 1.0
+        return seeds
+
+    def _point_maps(self, kind: str,
+                    theta: tuple[str, ...] = ()) -> list[tuple[int, int, ca.Function]]:
+        """Per run: the point function mapped over the run's points, or none:
+
+        * ``"chord"``: (off, n0, shared) → the sum terms (Newton's chord iteration);
+        * ``"newton"``: (off, n0, shared, dqf [2]) → the sum terms and their derivatives
+          along the two stage lengths; Z_i moves Z_i and q·f_isom(Z_i) (by dqf_i) only;
+        * ``"sens"``: (off, n0, shared, dn0 [1 × nθ], dvar [6 × (2 + nθ)]) → N2, the sum
+          terms, dN2 [1 × (2 + nθ)] and the terms' derivatives [4 × (2 + nθ)], in the 2
+          directions along Z (dn0 zero) and the nθ along [S; dp/dθ]. dvar: the derivatives
+          of the shared Z, c, k, q·f_isom; those of the parameters are constants of θ.
+
+        A map passes each call its own copy of the shared inputs and seeds (it repeats
+        them, point by point), so the seeds known when the step is built are not passed.
+        The sum terms and their derivatives are summed over the run by the map itself."""
+        nth = len(theta)
+        key = f"_maps_{kind}_{'_'.join(theta)}"
         if key not in self.__dict__:
             out = []
             for a, b, pat in self._runs:
                 off, n0, sh, N2, terms = self._point_expr(pat)
-                name = f"point{D}_{pat[0]}_{pat[1]}"
-                if D == 0:
-                    one = ca.Function(name, [off, n0, sh], [N2, terms], {"cse": True})
-                    reduced_in, reduced_out = [2], [1]
-                else:
-                    dn0, dsh = ca.SX.sym("dn0", 1, D), ca.SX.sym("dsh", _N_SHARED, D)
-                    seed = ca.vertcat(dn0, dsh)
-                    v = ca.vertcat(n0, sh)
-                    one = ca.Function(name, [off, n0, sh, dn0, dsh],
-                                      [N2, terms, ca.jtimes(N2, v, seed), ca.jtimes(terms, v, seed)],
+                name = f"point_{kind}{nth or ''}_{pat[0]}_{pat[1]}"
+                if kind == "chord":
+                    one = ca.Function(name, [off, n0, sh], [terms], {"cse": True})
+                    reduced_in, reduced_out = [2], [0]
+                elif kind == "newton":
+                    dqf = ca.SX.sym("dqf", 2)
+                    seed = ca.SX.zeros(_N_SHARED, 2)
+                    seed[0, 0] = seed[1, 1] = 1.0
+                    seed[4, 0], seed[5, 1] = dqf[0], dqf[1]
+                    one = ca.Function(name, [off, n0, sh, dqf], [terms, ca.jtimes(terms, sh, seed)],
                                       {"cse": True})
+                    reduced_in, reduced_out = [2, 3], [0, 1]
+                else:
+                    D = 2 + nth
+                    dn0, dvar = ca.SX.sym("dn0", 1, nth), ca.SX.sym("dvar", _N_VARYING, D)
+                    seed = ca.vertcat(ca.horzcat(ca.SX.zeros(1, 2), dn0), dvar, ca.SX.zeros(1, D),
+                                      ca.horzcat(ca.SX.zeros(len(_SHARED_PARAMS), 2),
+                                                 ca.SX(self._param_seeds(theta))))
+                    v = ca.vertcat(n0, sh)
+                    one = ca.Function(name, [off, n0, sh, dn0, dvar],
+                                      [N2, terms, ca.jtimes(N2, v, seed),
+                                       ca.jtimes(terms, v, seed)], {"cse": True})
                     reduced_in, reduced_out = [2, 4], [1, 3]
                 out.append((a, b, one.map(f"{name}_map{a}", "serial", b - a, reduced_in,
                                           reduced_out)))
             self.__dict__[key] = out
         return self.__dict__[key]
 
-    def _points(self, n, sh, dn=None, dsh=None):
-        """(S4, N2, dS4, dN2): S4 = Δξ Σ_j [N1 x1, N2 x2, n_iso x1, n_iso x2] (the sums of
-        Eqn 10 at the two stages), N2 the stage-2 values; with seeds ``dn`` (N × D) and
-        ``dsh`` (13 × D), their derivatives (MX)."""
+    def _sums(self, n, sh, dqf=None):
+        """S4 = Δξ Σ_j [N1 x1, N2 x2, n_iso x1, n_iso x2] (the sums of Eqn 10 at the two
+        stages) and, with ``dqf`` = d(q·f_isom(Z_i))/dZ_i (2), ∂S4/∂Z (MX; Newton)."""
         dxi, offs = self.model.grid.dxi, self.model.grid.offsets
-        D = 0 if dsh is None else dsh.shape[1]
-        N2, S4, dN2, dS4 = [], 0, [], 0
-        for a, b, fun in self._point_maps(D):
+        S4, dS4 = 0, 0
+        for a, b, fun in self._point_maps("chord" if dqf is None else "newton"):
+            off = ca.DM(offs[a:b]).T
+            if dqf is None:
+                S4 = S4 + fun(off, n[a:b].T, sh)
+            else:
+                s4, ds4 = fun(off, n[a:b].T, sh, dqf)
+                S4, dS4 = S4 + s4, dS4 + ds4
+        return (dxi * S4, None) if dqf is None else (dxi * S4, dxi * dS4)
+
+    def _points_sens(self, n, SnT, sh, dvar, theta):
+        """(S4, N2, dS4, dN2ᵀ) for the sensitivity step: with the state's sensitivities
+        SnT (nθ × N, one column per point) and ``dvar`` (6 × (2 + nθ): the derivatives
+        of the shared Z, c, k, q·f_isom); dN2ᵀ is (2 + nθ) × N, one column per point, as
+        the maps write it (MX)."""
+        dxi, offs = self.model.grid.dxi, self.model.grid.offsets
+        nth = SnT.shape[0]
+        D = 2 + nth
+        N2, S4, dN2T, dS4 = [], 0, [], 0
+        for a, b, fun in self._point_maps("sens", theta):
             m = b - a
             off = ca.DM(offs[a:b]).T
-            if D == 0:
-                n2, s4 = fun(off, n[a:b].T, sh)
-            else:
-                n2, s4, dn2, ds4 = fun(off, n[a:b].T, sh, ca.reshape(dn[a:b, :].T, 1, D * m), dsh)
-                dN2.append(ca.reshape(dn2, D, m).T)
-                dS4 = dS4 + ds4
+            # columns a:b of SnT are contiguous: the points' seeds one after the other
+            n2, s4, dn2, ds4 = fun(off, n[a:b].T, sh, ca.reshape(SnT[:, a:b], 1, nth * m), dvar)
             N2.append(n2)
-            S4 = S4 + s4
-        N2 = ca.horzcat(*N2).T
-        return (dxi * S4, N2, None, None) if D == 0 else (dxi * S4, N2, dxi * dS4, ca.vertcat(*dN2))
+            dN2T.append(ca.reshape(dn2, D, m))
+            S4, dS4 = S4 + s4, dS4 + ds4
+        return dxi * S4, ca.horzcat(*N2).T, dxi * dS4, ca.horzcat(*dN2T)
 
     # -- the scalar parts (SX functions) -------------------------------------------------
     @staticmethod
@@ -214,86 +270,127 @@ class LoopStepper(RadauStepper):
         sh = self._shared(Z, q)
         res = self._balance(Z, q, S4)
         G, J = ca.SX.sym("G", 2), ca.SX.sym("J", 2, 2)
-        return (ca.Function("shared", [Z, Q, p], [sh, ca.jacobian(sh, Z)]),
+        sh_Z = ca.jacobian(sh, Z)
+        # Z_i moves the shared Z_i and q·f_isom(Z_i) only (the point maps' seeds)
+        assert sh_Z.nnz() == 4 and all(sh_Z.sparsity().has_nz(i, i)
+                                       and sh_Z.sparsity().has_nz(4 + i, i) for i in range(2))
+        return (ca.Function("shared", [Z, Q, p], [sh, ca.vertcat(sh_Z[4, 0], sh_Z[5, 1])]),
                 ca.Function("balance", [Z, Q, S4, p],
                             [res, ca.jacobian(res, Z), ca.jacobian(res, S4)]),
                 ca.Function("newton_update", [Z, G, J], [self._update(Z, G, J)]))
 
     # -- the step in MX -----------------------------------------------------------------
-    def _pre_mx(self, X, U, p, S=None, Dp=None):
-        """(shifted n, pre-step scalars Q) at the start of a step (MX); with the
-        sensitivities S and dp/dθ = Dp, also their derivatives (N × nθ, 16 × nθ)."""
+    def _pre_sens(self, X, SnT, SsT, U, p, Dp):
+        """(shifted n, shifted SnT, pre-step scalars Q, dQ/dθ [16 × nθ]) at the start of a
+        sensitivity step (MX), from the state X, its sensitivities SnT (nθ × N: n) and SsT
+        (nθ × 6: the scalars), and dp/dθ = Dp."""
         N, dxi = self.N, self.model.grid.dxi
         n, xs = X[:N], X[N:]
         count, (xq, Uq, Q_expr) = self._pre_parts
         m = count(xs[1], xs[2], p)
-        # the bridges leaving at the left join the reservoir (RadauStepper._pre)
+        # the bridges leaving at the left join the reservoir (RadauStepper._pre); m is
+        # piecewise constant, so the leaving set has no derivative
         j = ca.DM(np.arange(N))
-        mask = ca.if_else(j < -m, 1.0, 0.0)
-        leaving = mask * n * dxi
-        L0, L1 = ca.sum1(leaving), ca.dot(leaving, j * dxi - xs[2])
+        w0 = ca.if_else(j < -m, dxi, 0.0)
+        w1 = w0 * (j * dxi - xs[2])
+        L0, L1 = ca.dot(w0, n), ca.dot(w1, n)
         xs2 = ca.vertcat(xs[:3], xs[3] + L0, xs[4] + L1, xs[5])
-        n_shifted = self._shift(n, m)
+        dL0 = ca.mtimes(SnT, w0)
+        dL1 = ca.mtimes(SnT, w1) - SsT[:, 2] * L0
+        dxs2 = ca.horzcat(SsT[:, :3], SsT[:, 3] + dL0, SsT[:, 4] + dL1, SsT[:, 5]).T
         pq = self.model.p
-        if S is None:
-            return n_shifted, ca.Function("pre_scalars", [xq, Uq, pq], [Q_expr])(xs2, U, p)
-        nth = S.shape[1]
-        dn, dxs = S[:N, :], S[N:, :]
-        dleaving = ca.repmat(mask * dxi, 1, nth) * dn          # (m is piecewise constant)
-        dL0 = ca.sum1(dleaving)
-        dL1 = ca.mtimes((j * dxi - xs[2]).T, dleaving) - dxs[2, :] * L0
-        dxs2 = ca.vertcat(dxs[:3, :], dxs[3, :] + dL0, dxs[4, :] + dL1, dxs[5, :])
-        dxq, dpq = ca.SX.sym("dxs", 6, nth), ca.SX.sym("dp", pq.numel(), nth)
+        dxq, dpq = ca.SX.sym("dxs", 6, SnT.shape[0]), ca.SX.sym("dp", pq.numel(), SnT.shape[0])
         fwd = ca.Function("pre_scalars_fwd", [xq, Uq, pq, dxq, dpq],
                           [Q_expr, ca.jtimes(Q_expr, ca.vertcat(xq, pq), ca.vertcat(dxq, dpq))])
         Q, dQ = fwd(xs2, U, p, dxs2, Dp)
-        return n_shifted, Q, self._shift(dn, m), dQ
+        nth = SnT.shape[0]
+        n_sh, S_sh = self._shift_cases(nth)(m + self.max_shift, n, ca.vec(SnT))
+        return n_sh, ca.reshape(S_sh, nth, N), Q, dQ
 
-    def _newton_base(self, X, U, p, pre, Zs, res_s):
-        """In MX (the sensitivity step): the same iterations as the unrolled step's, with
-        the Jacobian from the point functions' own derivatives along Z."""
-        if not isinstance(X, ca.MX):
-            return super()._newton_base(X, U, p, pre, Zs, res_s)
+    def _shift_cases(self, nth: int) -> ca.Function:
+        """(index m + max_shift, n, vec SnT) → n and vec SnT shifted by m points
+        (:meth:`RadauStepper._shift`: point j takes point j − m's values, entering points
+        get 0), one run-time case per m. The window re-anchors in most steps (1524 of the
+        benchmark trial's 2000), by a cell or two; with SnT stored point by point, a case
+        is one contiguous copy, where the barrel shifter costs log2(max_shift) passes over
+        both arrays."""
+        N = self.N
+        n, v = ca.MX.sym("n", N), ca.MX.sym("S", nth * N)
+
+        def moved(x, s):            # x shifted down by s ≥ 0 entries (up by −s if s < 0)
+            L = x.numel()
+            if abs(s) >= L:
+                return ca.MX.zeros(L)
+            if s >= 0:
+                return ca.vertcat(ca.MX.zeros(s), x[:L - s]) if s else x
+            return ca.vertcat(x[-s:], ca.MX.zeros(-s))
+
+        cases = [ca.Function(f"shift_{m + self.max_shift}", [n, v],
+                             [moved(n, m), moved(v, m * nth)])
+                 for m in range(-self.max_shift, self.max_shift + 1)]
+        never = ca.Function("shift_out_of_range", [n, v], [ca.MX.nan(N), ca.MX.nan(nth * N)])
+        return ca.Function.conditional("shift_by", cases, never)
+
+    def _newton_mx(self, n, Q, p):
+        """Z after the unrolled step's Newton and chord iterations (MX), with the Jacobian
+        from the point functions' own derivatives along Z."""
         shared, balance, update = self._newton_parts
-        n, Q = self._pre_mx(X, U, p)
         Z, J = self._unpack(Q)["Z0"], None
         for it in range(self.iterations + self.chord):
-            sh, dsh_dZ = shared(Z, Q, p)
+            sh, dqf = shared(Z, Q, p)
             if it < self.iterations:
-                S4, _, dS4, _ = self._points(n, sh, ca.MX.zeros(self.N, 2), dsh_dZ)
+                S4, dS4 = self._sums(n, sh, dqf)
                 G, G_Z, G_S = balance(Z, Q, S4, p)
                 J = G_Z + ca.mtimes(G_S, dS4)
             else:
-                G = balance(Z, Q, self._points(n, sh)[0], p)[0]
+                G = balance(Z, Q, self._sums(n, sh)[0], p)[0]
             Z = update(Z, G, J)
         return Z
 
     def sensitivity_step(self, theta: tuple[str, ...]) -> ca.Function:
-        """:meth:`RadauStepper.sensitivity_step`, laid out in loops: the same inputs,
-        outputs and implicit-function chain."""
+        """:meth:`RadauStepper.sensitivity_step`, laid out in loops: the same inputs and
+        outputs and the same implicit-function chain, but the state's sensitivities stored
+        state by state (:meth:`sens_state`: a point's nθ values together), so that a run's
+        seeds are contiguous and the chain needs no transposes. The pre-step (shift, reservoir) is
+        computed once, for Newton and for the post-step."""
         names = self.model.param_names
         idx = [names.index(t) for t in theta]
         nth, nx, N = len(idx), self.n_state, self.N
         D = 2 + nth
-        X, U = ca.MX.sym("X", nx), ca.MX.sym("U", self.n_input)
-        p, S, Zm = ca.MX.sym("p", self.model.p.numel()), ca.MX.sym("S", nx, nth), ca.MX.sym("Z", 2)
+        XS, U = ca.MX.sym("XS", nx * (1 + nth)), ca.MX.sym("U", self.n_input)
+        p = ca.MX.sym("p", self.model.p.numel())
+        X = XS[:nx]
+        SnT = ca.reshape(XS[nx:nx + N * nth], nth, N)
+        SsT = ca.reshape(XS[nx + N * nth:], nth, nx - N)
         Dp = ca.DM.zeros(p.numel(), nth)
         for j, i in enumerate(idx):
             Dp[i, j] = 1.0
-        n, Q, dn, dQ = self._pre_mx(X, U, p, S, Dp)
-        # every direction: the two along Z, then the nθ along [S; dp/dθ]
+        n, SnT_sh, Q, dQ = self._pre_sens(X, SnT, SsT, U, p, Dp)
+
+        # the post-step at the stage lengths Z: every direction, the two along Z, then the
+        # nθ along [S; dp/dθ]
+        Zm, nm, Sm, Qm, dQm = (ca.MX.sym("Z", 2), ca.MX.sym("n", N), ca.MX.sym("SnT", nth, N),
+                               ca.MX.sym("Q", _N_PRE), ca.MX.sym("dQ", _N_PRE, nth))
         dZ_all = ca.horzcat(ca.DM.eye(2), ca.DM.zeros(2, nth))
-        dQ_all = ca.horzcat(ca.MX.zeros(_N_PRE, 2), dQ)
+        dQ_all = ca.horzcat(ca.MX.zeros(_N_PRE, 2), dQm)
         dp_all = ca.horzcat(ca.DM.zeros(p.numel(), 2), Dp)
         Zs, Qs, S4s = self._syms
         ps = self.model.p
         dZs, dQs, dps = (ca.SX.sym("dZ", 2, D), ca.SX.sym("dQ", _N_PRE, D),
                          ca.SX.sym("dp", ps.numel(), D))
         sh_expr = self._shared(Zs, self._unpack(Qs))
+        # the shared inputs after Z, c, k, q·f_isom: dt (from U) and the parameters, whose
+        # seeds the point functions hold as constants
+        _, (xq, _, Q_expr) = self._pre_parts
+        assert ca.is_equal(sh_expr[_N_VARYING], Qs[6]) and not ca.depends_on(
+            Q_expr[6], ca.vertcat(xq, ps))
+        assert all(ca.is_equal(sh_expr[_N_VARYING + 1 + i], self.model.P[name], 0)
+                   for i, name in enumerate(_SHARED_PARAMS))
+        var = sh_expr[:_N_VARYING]
         shared_fwd = ca.Function("shared_fwd", [Zs, Qs, ps, dZs, dQs, dps], [
-            sh_expr, ca.jtimes(sh_expr, ca.vertcat(Zs, Qs, ps), ca.vertcat(dZs, dQs, dps))])
-        sh, dsh = shared_fwd(Zm, Q, p, dZ_all, dQ_all, dp_all)
-        S4, N2, dS4, dN2 = self._points(n, sh, ca.horzcat(ca.MX.zeros(N, 2), dn), dsh)
+            sh_expr, ca.jtimes(var, ca.vertcat(Zs, Qs, ps), ca.vertcat(dZs, dQs, dps))])
+        sh, dvar = shared_fwd(Zm, Qm, p, dZ_all, dQ_all, dp_all)
+        S4, N2, dS4, dN2T = self._points_sens(nm, Sm, sh, dvar, tuple(theta))
         # the post-step's scalars and their derivatives; n⁺ = N2 enters X⁺ as it is
         n_last, dS4s = ca.SX.sym("n_last"), ca.SX.sym("dS4", 4, D)
         res, scalars, y = self._post_scalars(Zs, self._unpack(Qs), S4s, n_last)
@@ -301,9 +398,42 @@ class LoopStepper(RadauStepper):
         post_fwd = ca.Function("post_fwd", [Zs, Qs, S4s, n_last, ps, dZs, dQs, dS4s, dps], [
             scalars, y, ca.jtimes(rows, ca.vertcat(Zs, Qs, S4s, ps),
                                   ca.vertcat(dZs, dQs, dS4s, dps))])
-        scal, yv, T_s = post_fwd(Zm, Q, S4, N2[-1], p, dZ_all, dQ_all, dS4, dp_all)
-        T = ca.vertcat(T_s[:2, :], dN2, T_s[2:, :])        # rows: res; X⁺ = [n⁺; scalars]; force
-        dX_new, dforce = self._implicit_chain(T[:, :2], T[:, 2:], nx)
-        body = ca.Function("sens_body", [Zm, X, S, U, p],
-                           [ca.vertcat(N2, scal), ca.vec(dX_new), yv, self._dforce_out(dforce)])
-        return self._sens_step_of(body, X, S, U, p, None, None, None, fuse=False)
+        scal, yv, T = post_fwd(Zm, Qm, S4, N2[-1], p, dZ_all, dQ_all, dS4, dp_all)
+        # rows of T: the residuals, the scalars of X⁺, the force; n⁺'s are dN2ᵀ's columns
+        dZ = self._dZ(T[:2, :2], T[:2, 2:])
+        dsT = (T[2:, 2:] + ca.mtimes(T[2:, :2], dZ)).T           # nθ × (6 scalars, force)
+        dnT = dN2T[2:, :] + ca.mtimes(dZ.T, dN2T[:2, :])          # nθ × N
+        body = ca.Function("sens_body", [Zm, nm, Sm, Qm, dQm, p],
+                           [ca.vertcat(N2, scal), ca.vertcat(ca.vec(dnT), ca.vec(dsT[:, :-1])),
+                            yv, dsT[:, -1]])
+        newton = ca.Function("sens_newton", [nm, Qm, p], [self._newton_mx(nm, Qm, p)])
+        self.fused_instructions["radau_sens"] = newton.n_instructions()
+
+        # Newton, the post-step, and only where the final residual exceeds NEWTON_TOL, the
+        # refinement (RadauStepper._adaptive) and the post-step again
+        Z = newton(n, Q, p)
+        outs = body(Z, n, SnT_sh, Q, dQ, p)
+        ctx = [X, U, p, n, SnT_sh, Q, dQ]
+        o_s = [ca.MX.sym(f"o{i}", o.sparsity()) for i, o in enumerate(outs)]
+        c_s = [ca.MX.sym(f"c{i}", v.sparsity()) for i, v in enumerate(ctx)]
+        keep = ca.Function("radau_sens_keep", [*o_s, Zm, *c_s], [*o_s, 0])
+        Zr, taken = self._refine(Zm, *c_s[:3])
+        refine = ca.Function("radau_sens_refine", [*o_s, Zm, *c_s],
+                             body.call([Zr, *c_s[3:6], c_s[6], c_s[2]]) + [taken])
+        branch = ca.Function.conditional("radau_sens_if", [keep], refine)
+        nres = self.output_names.index("newton_res")
+        Xn, dXn, yn, dF, taken = branch(outs[2][nres] > collocation.NEWTON_TOL, *outs, Z, *ctx)
+        return ca.Function("radau_sens_step", [XS, U, p],
+                           [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)],
+                           ["XS", "U", "p"], ["XSf", "y"])
+
+    def sens_state(self, X, S) -> np.ndarray:
+        """[X; vec(Sᵀ)]: the sensitivities of each state one after the other (the layout
+        of :meth:`sensitivity_step`'s XS)."""
+        return np.concatenate([X, np.asarray(S).ravel(order="C")])
+
+    def split_sens_state(self, XS, nth: int) -> tuple[np.ndarray, np.ndarray]:
+        """(X, S) from an XS of :meth:`sens_state`'s layout."""
+        nx = self.n_state
+        XS = np.asarray(XS)
+        return XS[:nx], XS[nx:].reshape(nx, nth, *XS.shape[1:])

@@ -661,7 +661,7 @@ class Simulator:
                 self._set_merge()
             U = self._merge["U"] if merged else self.Ustep
             Y, z_end = _run_chunked(lambda n: _sens_trajectory(stepper, names, n, self.jit),
-                                    np.concatenate([X0, S0.ravel(order="F")]), U, p,
+                                    stepper.sens_state(X0, S0), U, p,
                                     self.model.N + 1)
             onames = stepper.output_names
             nres = Y[onames.index("newton_res")]

@@ -345,12 +345,15 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
         kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
                   chord=ref.chord)
         n = 300
-        X0 = ref.initial_state(r.l_ce[0] / p.l_ce_opt, r.gamma[0], p)
-        XS0 = np.concatenate([X0, np.zeros(ref.n_state * len(theta))])
+        z0, g0 = sim.initial_state(p)
+        X0 = ref.initial_state(z0, g0, p)
+        S0 = sim._initial_sensitivity(p, z0, theta)
+        assert np.max(np.abs(S0)) > 0       # (each layout packs its own way: sens_state)
         U, pv = sim.Ustep[:, :n], p.to_vector()
-        (Xa, ya), (Xb, yb) = (
-            [np.asarray(v) for v in cls(ref.model, **kw).sensitivity_step(theta)
-             .mapaccum("traj", n)(XS0, U, pv)] for cls in (RadauStepper, LoopStepper))
+        (Xa, Sa, ya), (Xb, Sb, yb) = (
+            (*st.split_sens_state(XS, len(theta)), np.asarray(y)) for st, (XS, y) in (
+                (st, st.sensitivity_step(theta).mapaccum("traj", n)(st.sens_state(X0, S0), U, pv))
+                for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper))))
         assert np.ptp(ya[0]) > 0.05 * p.F_max                 # the force moves in these steps
         assert np.all(np.max(np.abs(ya[-3:]), axis=1) > 0)    # d force/dθ are not zero
         # the force, its derivatives and the state to rounding: the loop layout sums over
@@ -365,3 +368,44 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
         assert np.max(np.abs(yb[noise[0]])) <= 1e-10 * p.F_max
         assert np.max(np.abs(yb[noise[1]])) <= 1e-10
         np.testing.assert_allclose(Xb, Xa, rtol=0, atol=1e-11 * np.max(np.abs(Xa)))
+        for k in range(len(theta)):
+            np.testing.assert_allclose(Sb[:, k], Sa[:, k], rtol=0,
+                                       atol=1e-11 * np.max(np.abs(Sa[:, k])))
+
+
+def test_the_loop_layouts_refinement_branch_gives_the_unrolled_steps_numbers(monkeypatch):
+    """With NEWTON_TOL at 0 every step takes the refinement branch (extra Newton
+    iterations, then the post-step again): the loop layout's branch must still give the
+    unrolled step's states, sensitivities and outputs."""
+    from huxley_casadi import collocation
+    from huxley_casadi.collocation import RadauStepper
+    from huxley_casadi.collocation_loop import LoopStepper
+
+    monkeypatch.setattr(collocation, "NEWTON_TOL", 0.0)
+    p = hc.Parameters.virtual_animal(1)
+    tr = sinusoid_trial(p, amplitude=0.5e-3, frequency=2.0, n_pulses=5, phase="con", cycles=1)
+    theta = ("g2", "kappa")
+    sim = hc.Simulator(tr, jit=False)
+    ref = sim.stepper
+    kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
+              chord=ref.chord)
+    z0, g0 = sim.initial_state(p)
+    X0, S0 = ref.initial_state(z0, g0, p), sim._initial_sensitivity(p, z0, theta)
+    on = int(np.argmax(sim.Ustep[0] > 0))                # the first stimulated interval
+    U, pv = sim.Ustep[:, :on + 25], p.to_vector()
+    out = []
+    for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper)):
+        traj = st.sensitivity_step(theta).mapaccum("traj", U.shape[1])
+        XS, y = traj(st.sens_state(X0, S0), U, pv)
+        out.append((*st.split_sens_state(XS, len(theta)), np.asarray(y)))
+    (Xa, Sa, ya), (Xb, Sb, yb) = out
+    taken = list(st.output_names).index("newton_res") + 1
+    assert np.all(ya[taken] >= 1) and np.array_equal(ya[taken], yb[taken])   # every step refined
+    assert np.max(np.abs(ya[taken + 1:])) > 0                                 # d force/dθ
+    np.testing.assert_allclose(yb[0], ya[0], rtol=0, atol=1e-11 * np.max(np.abs(ya[0])))
+    for k in range(len(theta)):
+        np.testing.assert_allclose(yb[taken + 1 + k], ya[taken + 1 + k], rtol=0,
+                                   atol=1e-11 * np.max(np.abs(ya[taken + 1 + k])))
+        np.testing.assert_allclose(Sb[:, k], Sa[:, k], rtol=0,
+                                   atol=1e-11 * np.max(np.abs(Sa[:, k])))
+    np.testing.assert_allclose(Xb, Xa, rtol=0, atol=1e-11 * np.max(np.abs(Xa)))
