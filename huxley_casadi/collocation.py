@@ -493,16 +493,23 @@ class RadauStepper:
             self.fused_instructions[name] = newton.n_instructions()
             Zm = newton(*mx_in)
             outs = post(Zm, *mx_in)
-        # the branch: keep the fused result, or refine Z and redo the post-step
+        go = outs[nres_at[0]][nres_at[1]] > NEWTON_TOL
+        return self._refine_branch(name, post, outs, Zm, mx_in, where, go), mx_in
+
+    def _refine_branch(self, name, post, outs, Z, args, where, go):
+        """A run-time branch (MX): ``outs`` = post(Z, *args) as they are, or, where ``go``,
+        Z refined by :meth:`_refine` (X, U, p = ``args[k]`` for k in ``where``) and
+        ``post`` again (it takes the first ``post.n_in() − 1`` of ``args``). Returns the
+        outputs and the number of extra iterations."""
         o_s = [ca.MX.sym(f"o{i}", o.sparsity()) for i, o in enumerate(outs)]
         z_s = ca.MX.sym("Z", 2)
-        i_s = [ca.MX.sym(f"i{i}", v.sparsity()) for i, v in enumerate(inputs)]
+        i_s = [ca.MX.sym(f"i{i}", v.sparsity()) for i, v in enumerate(args)]
         keep = ca.Function(f"{name}_keep", [*o_s, z_s, *i_s], [*o_s, 0])
         Zr, taken = self._refine(z_s, *(i_s[k] for k in where))
-        refine = ca.Function(f"{name}_refine", [*o_s, z_s, *i_s], post.call([Zr, *i_s]) + [taken])
+        refine = ca.Function(f"{name}_refine", [*o_s, z_s, *i_s],
+                             post.call([Zr, *i_s[:post.n_in() - 1]]) + [taken])
         branch = ca.Function.conditional(f"{name}_if", [keep], refine)
-        go = outs[nres_at[0]][nres_at[1]] > NEWTON_TOL
-        return branch(go, *outs, Zm, *mx_in), mx_in
+        return branch(go, *outs, Z, *args)
 
     @cached_property
     def step(self) -> ca.Function:

@@ -47,7 +47,7 @@ from .collocation import RadauStepper, collocation_solve
 _N_SHARED = 13
 #: of these, the ones whose derivatives are passed to the point functions at run time:
 #: Z, c, k, q·f_isom. dt comes from the input U (no derivative); the parameters' seeds are
-#: known when the step is built (:meth:`LoopStepper._param_seeds`)
+#: known when the step is built (rows of :meth:`LoopStepper._dp`)
 _N_VARYING = 6
 #: the parameters among the shared inputs
 _SHARED_PARAMS = ("f1", "g1", "g2", "g3", "sigma", "l_ce_opt")
@@ -106,14 +106,13 @@ class LoopStepper(RadauStepper):
         N1, N2 = collocation_solve(n0, alpha, beta, dt)
         return off, n0, sh, N2, ca.vertcat(N1 * xs[0], N2 * xs[1], iso[0], iso[1])
 
-    @staticmethod
-    def _param_seeds(theta: tuple[str, ...]) -> ca.DM:
-        """d(shared parameters)/dθ: (6 × nθ), ones where a shared parameter is in θ."""
-        seeds = ca.DM.zeros(len(_SHARED_PARAMS), len(theta))
-        for j, name in enumerate(theta):
-            if name in _SHARED_PARAMS:
-                seeds[_SHARED_PARAMS.index(name), j] = 1.0
-        return seeds
+    def _dp(self, theta: tuple[str, ...]) -> ca.DM:
+        """dp/dθ (n_p × nθ): ones where parameter θ_j sits in p."""
+        names = self.model.param_names
+        Dp = ca.DM.zeros(len(names), len(theta))
+        for j, t in enumerate(theta):
+            Dp[names.index(t), j] = 1.0
+        return Dp
 
     def _point_maps(self, kind: str,
                     theta: tuple[str, ...] = ()) -> list[tuple[int, int, ca.Function]]:
@@ -131,6 +130,7 @@ class LoopStepper(RadauStepper):
         them, point by point), so the seeds known when the step is built are not passed.
         The sum terms and their derivatives are summed over the run by the map itself."""
         nth = len(theta)
+        rows = [self.model.param_names.index(name) for name in _SHARED_PARAMS]
         key = f"_maps_{kind}_{'_'.join(theta)}"
         if key not in self.__dict__:
             out = []
@@ -153,7 +153,7 @@ class LoopStepper(RadauStepper):
                     dn0, dvar = ca.SX.sym("dn0", 1, nth), ca.SX.sym("dvar", _N_VARYING, D)
                     seed = ca.vertcat(ca.horzcat(ca.SX.zeros(1, 2), dn0), dvar, ca.SX.zeros(1, D),
                                       ca.horzcat(ca.SX.zeros(len(_SHARED_PARAMS), 2),
-                                                 ca.SX(self._param_seeds(theta))))
+                                                 ca.SX(self._dp(theta)[rows, :])))
                     v = ca.vertcat(n0, sh)
                     one = ca.Function(name, [off, n0, sh, dn0, dvar],
                                       [N2, terms, ca.jtimes(N2, v, seed),
@@ -284,7 +284,7 @@ class LoopStepper(RadauStepper):
         """(shifted n, shifted SnT, pre-step scalars Q, dQ/dθ [16 × nθ]) at the start of a
         sensitivity step (MX), from the state X, its sensitivities SnT (nθ × N: n) and SsT
         (nθ × 6: the scalars), and dp/dθ = Dp."""
-        N, dxi = self.N, self.model.grid.dxi
+        N, dxi, nth = self.N, self.model.grid.dxi, SnT.shape[0]
         n, xs = X[:N], X[N:]
         count, (xq, Uq, Q_expr) = self._pre_parts
         m = count(xs[1], xs[2], p)
@@ -299,11 +299,10 @@ class LoopStepper(RadauStepper):
         dL1 = ca.mtimes(SnT, w1) - SsT[:, 2] * L0
         dxs2 = ca.horzcat(SsT[:, :3], SsT[:, 3] + dL0, SsT[:, 4] + dL1, SsT[:, 5]).T
         pq = self.model.p
-        dxq, dpq = ca.SX.sym("dxs", 6, SnT.shape[0]), ca.SX.sym("dp", pq.numel(), SnT.shape[0])
+        dxq, dpq = ca.SX.sym("dxs", 6, nth), ca.SX.sym("dp", pq.numel(), nth)
         fwd = ca.Function("pre_scalars_fwd", [xq, Uq, pq, dxq, dpq],
                           [Q_expr, ca.jtimes(Q_expr, ca.vertcat(xq, pq), ca.vertcat(dxq, dpq))])
         Q, dQ = fwd(xs2, U, p, dxs2, Dp)
-        nth = SnT.shape[0]
         n_sh, S_sh = self._shift_cases(nth)(m + self.max_shift, n, ca.vec(SnT))
         return n_sh, ca.reshape(S_sh, nth, N), Q, dQ
 
@@ -351,20 +350,16 @@ class LoopStepper(RadauStepper):
         """:meth:`RadauStepper.sensitivity_step`, laid out in loops: the same inputs and
         outputs and the same implicit-function chain, but the state's sensitivities stored
         state by state (:meth:`sens_state`: a point's nθ values together), so that a run's
-        seeds are contiguous and the chain needs no transposes. The pre-step (shift, reservoir) is
-        computed once, for Newton and for the post-step."""
-        names = self.model.param_names
-        idx = [names.index(t) for t in theta]
-        nth, nx, N = len(idx), self.n_state, self.N
+        seeds are contiguous and the chain needs no transposes. The pre-step (shift,
+        reservoir) is computed once, for Newton and for the post-step."""
+        nth, nx, N = len(theta), self.n_state, self.N
         D = 2 + nth
         XS, U = ca.MX.sym("XS", nx * (1 + nth)), ca.MX.sym("U", self.n_input)
         p = ca.MX.sym("p", self.model.p.numel())
         X = XS[:nx]
         SnT = ca.reshape(XS[nx:nx + N * nth], nth, N)
         SsT = ca.reshape(XS[nx + N * nth:], nth, nx - N)
-        Dp = ca.DM.zeros(p.numel(), nth)
-        for j, i in enumerate(idx):
-            Dp[i, j] = 1.0
+        Dp = self._dp(theta)
         n, SnT_sh, Q, dQ = self._pre_sens(X, SnT, SsT, U, p, Dp)
 
         # the post-step at the stage lengths Z: every direction, the two along Z, then the
@@ -413,16 +408,10 @@ class LoopStepper(RadauStepper):
         # refinement (RadauStepper._adaptive) and the post-step again
         Z = newton(n, Q, p)
         outs = body(Z, n, SnT_sh, Q, dQ, p)
-        ctx = [X, U, p, n, SnT_sh, Q, dQ]
-        o_s = [ca.MX.sym(f"o{i}", o.sparsity()) for i, o in enumerate(outs)]
-        c_s = [ca.MX.sym(f"c{i}", v.sparsity()) for i, v in enumerate(ctx)]
-        keep = ca.Function("radau_sens_keep", [*o_s, Zm, *c_s], [*o_s, 0])
-        Zr, taken = self._refine(Zm, *c_s[:3])
-        refine = ca.Function("radau_sens_refine", [*o_s, Zm, *c_s],
-                             body.call([Zr, *c_s[3:6], c_s[6], c_s[2]]) + [taken])
-        branch = ca.Function.conditional("radau_sens_if", [keep], refine)
         nres = self.output_names.index("newton_res")
-        Xn, dXn, yn, dF, taken = branch(outs[2][nres] > collocation.NEWTON_TOL, *outs, Z, *ctx)
+        Xn, dXn, yn, dF, taken = self._refine_branch(
+            "radau_sens", body, outs, Z, [n, SnT_sh, Q, dQ, p, X, U], (5, 6, 4),
+            outs[2][nres] > collocation.NEWTON_TOL)
         return ca.Function("radau_sens_step", [XS, U, p],
                            [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)],
                            ["XS", "U", "p"], ["XSf", "y"])

@@ -324,6 +324,23 @@ def test_substep_grid_is_linspace_per_interval_bit_for_bit():
 
 
 
+def _both_layouts(ref, theta, X0, S0, U, pv):
+    """(X, S, y) over the steps of ``U`` from (X0, S0) with the unrolled
+    (RadauStepper) and the loop (LoopStepper) sensitivity step of ``ref``'s model and
+    settings, each packing its state its own way (``sens_state``)."""
+    from huxley_casadi.collocation import RadauStepper
+    from huxley_casadi.collocation_loop import LoopStepper
+
+    kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
+              chord=ref.chord)
+    out = []
+    for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper)):
+        traj = st.sensitivity_step(theta).mapaccum("traj", U.shape[1])
+        XS, y = traj(st.sens_state(X0, S0), U, pv)
+        out.append((*st.split_sens_state(XS, len(theta)), np.asarray(y)))
+    return out
+
+
 def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_numbers():
     """collocation_loop.LoopStepper (the default layout of the one-sample sensitivity
     steps, simulation.SENS_LAYOUT) computes RadauStepper.sensitivity_step with its
@@ -331,7 +348,6 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
     300 steps of a concentric sinusoid with a stimulus train (CasADi's virtual machine, no
     compiler). The default grid and a finer one (other pruning runs)."""
     from huxley_casadi import simulation
-    from huxley_casadi.collocation import RadauStepper
     from huxley_casadi.collocation_loop import LoopStepper
 
     p = hc.Parameters.virtual_animal(1)
@@ -339,21 +355,16 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
     theta = ("f1", "tau_act", "l_see_slack")
     for dxi in (0.05, 0.0375):
         sim = hc.Simulator(tr, dxi=dxi, jit=False)
-        r = sim.run(p)
+        sim.run(p)
         ref = sim.stepper
         assert simulation.SENS_LAYOUT == "loop" and isinstance(sim.sens_stepper, LoopStepper)
-        kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
-                  chord=ref.chord)
         n = 300
         z0, g0 = sim.initial_state(p)
         X0 = ref.initial_state(z0, g0, p)
         S0 = sim._initial_sensitivity(p, z0, theta)
         assert np.max(np.abs(S0)) > 0       # (each layout packs its own way: sens_state)
         U, pv = sim.Ustep[:, :n], p.to_vector()
-        (Xa, Sa, ya), (Xb, Sb, yb) = (
-            (*st.split_sens_state(XS, len(theta)), np.asarray(y)) for st, (XS, y) in (
-                (st, st.sensitivity_step(theta).mapaccum("traj", n)(st.sens_state(X0, S0), U, pv))
-                for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper))))
+        (Xa, Sa, ya), (Xb, Sb, yb) = _both_layouts(ref, theta, X0, S0, U, pv)
         assert np.ptp(ya[0]) > 0.05 * p.F_max                 # the force moves in these steps
         assert np.all(np.max(np.abs(ya[-3:]), axis=1) > 0)    # d force/dθ are not zero
         # the force, its derivatives and the state to rounding: the loop layout sums over
@@ -378,8 +389,6 @@ def test_the_loop_layouts_refinement_branch_gives_the_unrolled_steps_numbers(mon
     iterations, then the post-step again): the loop layout's branch must still give the
     unrolled step's states, sensitivities and outputs."""
     from huxley_casadi import collocation
-    from huxley_casadi.collocation import RadauStepper
-    from huxley_casadi.collocation_loop import LoopStepper
 
     monkeypatch.setattr(collocation, "NEWTON_TOL", 0.0)
     p = hc.Parameters.virtual_animal(1)
@@ -387,19 +396,12 @@ def test_the_loop_layouts_refinement_branch_gives_the_unrolled_steps_numbers(mon
     theta = ("g2", "kappa")
     sim = hc.Simulator(tr, jit=False)
     ref = sim.stepper
-    kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
-              chord=ref.chord)
     z0, g0 = sim.initial_state(p)
     X0, S0 = ref.initial_state(z0, g0, p), sim._initial_sensitivity(p, z0, theta)
     on = int(np.argmax(sim.Ustep[0] > 0))                # the first stimulated interval
     U, pv = sim.Ustep[:, :on + 25], p.to_vector()
-    out = []
-    for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper)):
-        traj = st.sensitivity_step(theta).mapaccum("traj", U.shape[1])
-        XS, y = traj(st.sens_state(X0, S0), U, pv)
-        out.append((*st.split_sens_state(XS, len(theta)), np.asarray(y)))
-    (Xa, Sa, ya), (Xb, Sb, yb) = out
-    taken = list(st.output_names).index("newton_res") + 1
+    (Xa, Sa, ya), (Xb, Sb, yb) = _both_layouts(ref, theta, X0, S0, U, pv)
+    taken = list(sim.sens_stepper.output_names).index("newton_res") + 1
     assert np.all(ya[taken] >= 1) and np.array_equal(ya[taken], yb[taken])   # every step refined
     assert np.max(np.abs(ya[taken + 1:])) > 0                                 # d force/dθ
     np.testing.assert_allclose(yb[0], ya[0], rtol=0, atol=1e-11 * np.max(np.abs(ya[0])))
