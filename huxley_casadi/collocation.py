@@ -41,7 +41,7 @@ Two Newton variants give the same step:
     CasADi's ``rootfinder`` (Newton to ``abstol``, derivatives by the implicit function
     theorem), every normal evaluated.
 
-The sensitivity steps of one sample per step are, by default, those of
+The sensitivity steps are, by default, those of
 :class:`~huxley_casadi.collocation_loop.LoopStepper`: the same step with the per-point
 work in loops, whose compiled code does not grow with the window
 (``simulation.SENS_LAYOUT``; docs/numerics.md).
@@ -388,7 +388,10 @@ class RadauStepper:
         """dl̃_CE/dt at the step's end from the DAE itself (SX): differentiating the force
         balance G(n, l̃_CE, l_MTC, reservoir) = 0 in time gives
         dl̃_CE/dt = −(G_n·dn/dt + G_lMTC·dl_MTC/dt + G_mom·dmom/dt) / G_l̃CE, with dn/dt from
-        Eqn 7 at the end's rates ``fg`` and the reservoir moment decaying at g2."""
+        Eqn 7 at the end's rates ``fg`` and the reservoir moment mom = A1 + k l_CE A0
+        (A0, A1 decaying at g2). :meth:`LoopStepper._end_rate_from_sums
+        <huxley_casadi.collocation_loop.LoopStepper._end_rate_from_sums>` is the same from
+        the points' sums."""
         mdl = self.model
         P = mdl.P
         k, c = pre["k"], pre["c"]
@@ -408,8 +411,10 @@ class RadauStepper:
         fiso = elements.f_isom(z * P["l_ce_opt"], P["l_ce_opt"], P["width"])
         ndot = pre["qs"][1] * fiso * f - (f + g) * n                      # Eqn 7
         lm_rate = pre["inner"][-1]
-        return -(ca.mtimes(G_n, ndot) + G_lm * lm_rate - G_mom * P["g2"] * A1e
-                 - G_mom * P["g2"] * k * z * P["l_ce_opt"] * A0e) / G_z
+        # the reservoir's moment decays at g2 and moves with l_CE: dmom/dt = −g2 mom +
+        # k l_CE,opt A0 dl̃_CE/dt, whose second term joins G_z
+        return -(ca.mtimes(G_n, ndot) + G_lm * lm_rate - G_mom * P["g2"] * mom) / (
+            G_z + G_mom * k * P["l_ce_opt"] * A0e)
 
     def _symbols(self):
         mdl = self.model

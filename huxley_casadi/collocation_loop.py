@@ -28,9 +28,10 @@ with the window:
   Eqn 2 from the sums, the post-step) are small SX functions called from MX, built from
   the same library pieces as the unrolled step.
 
-Only the sensitivity step (force outputs, one sample per step) is laid out this way;
-the plain step, whose code fits the cache, stays :class:`RadauStepper`'s (measured
-faster: docs/numerics.md, "The sensitivity step in loops").
+Only the sensitivity step (force outputs; one sample per step or several, whose end
+rate of l̃_CE takes three more sums over the points: :meth:`LoopStepper._end_rate_from_sums`)
+is laid out this way; the plain step stays :class:`RadauStepper`'s (measured faster on
+2026-12-18's machine: docs/numerics.md, "The sensitivity step in loops").
 """
 from __future__ import annotations
 
@@ -58,13 +59,13 @@ _N_PRE = 16
 
 class LoopStepper(RadauStepper):
     """:class:`RadauStepper` whose :meth:`sensitivity_step` runs the per-point work in loops
-    (module docstring). Unrolled Newton, force outputs, one sample per step."""
+    (module docstring). Unrolled Newton and force outputs; one sample per step or several
+    (``samples``)."""
 
     def __init__(self, model, **kw):
         super().__init__(model, **kw)
-        if self.newton != "unrolled" or self.outputs != "force" or self.samples != 1:
-            raise ValueError("LoopStepper: unrolled Newton, force outputs and one sample per "
-                             "step only")
+        if self.newton != "unrolled" or self.outputs != "force":
+            raise ValueError("LoopStepper: unrolled Newton and force outputs only")
 
     # -- the point functions ------------------------------------------------------------
     @cached_property
@@ -79,17 +80,19 @@ class LoopStepper(RadauStepper):
                 j0 = j
         return runs
 
-    def _point_expr(self, pat):
+    def _point_expr(self, pat, end_rate: bool = False):
         """One point's (offset, n0, shared) → N2 and its terms of the two stages' sums of
         Eqn 10, [N1 x1, N2 x2, n_iso(x1) x1, n_iso(x2) x2] (SX), for pruning pattern
-        ``pat``: the expressions of :meth:`RadauStepper._stages` for that point."""
+        ``pat``: the expressions of :meth:`RadauStepper._stages` for that point.
+
+        ``end_rate`` (steps over several samples): three more terms, those of the sums
+        of :meth:`_end_rate_from_sums` at the step's end, [x2 dn/dt, N2, d(n_iso x)/dx at
+        x2], dn/dt by Eqn 7 at N2."""
         off, n0, sh = ca.SX.sym("off"), ca.SX.sym("n0"), ca.SX.sym("sh", _N_SHARED)
         Z, c, k, qf, dt = sh[0:2], sh[2], sh[3], sh[4:6], sh[6]
         f1, g1, g2, g3, sig, lopt = (sh[i] for i in range(7, 13))
-        xs, alpha, beta, iso = [], [], [], []
-        for i in range(2):
-            l_ce = Z[i] * lopt
-            x = off + k * l_ce - c                                       # Eqn 9
+
+        def rates_iso(x):
             nrm = [None] * 4
             for kink, (iP, ip), kind in zip((0.0, 1.0), ((0, 2), (1, 3)), pat):
                 if kind == "erf":
@@ -98,13 +101,26 @@ class LoopStepper(RadauStepper):
                 else:
                     nrm[iP], nrm[ip] = float(kind), 0.0
             f, g = rates.rates_from_normals(x, nrm, f1, g1, g2, g3, sig)
+            # M₀'s term (model.isometric_moment: a structurally zero f adds nothing)
+            return f, g, ca.SX(0.0) if ca.SX(f).is_zero() else f / (f + g) * x
+
+        xs, alpha, beta, iso = [], [], [], []
+        for i in range(2):
+            l_ce = Z[i] * lopt
+            x = off + k * l_ce - c                                       # Eqn 9
+            f, g, iso_i = rates_iso(x)
             xs.append(x)
             alpha.append(qf[i] * f)                                      # Eqn 7 input
             beta.append(f + g)
-            # M₀'s term (model.isometric_moment: a structurally zero f adds nothing)
-            iso.append(ca.SX(0.0) if ca.SX(f).is_zero() else f / (f + g) * x)
+            iso.append(iso_i)
         N1, N2 = collocation_solve(n0, alpha, beta, dt)
-        return off, n0, sh, N2, ca.vertcat(N1 * xs[0], N2 * xs[1], iso[0], iso[1])
+        terms = [N1 * xs[0], N2 * xs[1], iso[0], iso[1]]
+        if end_rate:
+            ndot = alpha[1] - beta[1] * N2                               # Eqn 7
+            xsym = ca.SX.sym("x")
+            slope = ca.substitute(ca.jacobian(rates_iso(xsym)[2], xsym), xsym, xs[1])
+            terms += [xs[1] * ndot, N2, slope]
+        return off, n0, sh, N2, ca.vertcat(*terms)
 
     def _dp(self, theta: tuple[str, ...]) -> ca.DM:
         """dp/dθ (n_p × nθ): ones where parameter θ_j sits in p."""
@@ -122,7 +138,8 @@ class LoopStepper(RadauStepper):
         * ``"newton"``: (off, n0, shared, dqf [2]) → the sum terms and their derivatives
           along the two stage lengths; Z_i moves Z_i and q·f_isom(Z_i) (by dqf_i) only;
         * ``"sens"``: (off, n0, shared, dn0 [1 × nθ], dvar [6 × (2 + nθ)]) → N2, the sum
-          terms, dN2 [1 × (2 + nθ)] and the terms' derivatives [4 × (2 + nθ)], in the 2
+          terms (with those of the end rate for steps over several samples: 7 rows),
+          dN2 [1 × (2 + nθ)] and the terms' derivatives [4 or 7 × (2 + nθ)], in the 2
           directions along Z (dn0 zero) and the nθ along [S; dp/dθ]. dvar: the derivatives
           of the shared Z, c, k, q·f_isom; those of the parameters are constants of θ.
 
@@ -135,7 +152,8 @@ class LoopStepper(RadauStepper):
         if key not in self.__dict__:
             out = []
             for a, b, pat in self._runs:
-                off, n0, sh, N2, terms = self._point_expr(pat)
+                off, n0, sh, N2, terms = self._point_expr(
+                    pat, end_rate=kind == "sens" and self.samples > 1)
                 name = f"point_{kind}{nth or ''}_{pat[0]}_{pat[1]}"
                 if kind == "chord":
                     one = ca.Function(name, [off, n0, sh], [terms], {"cse": True})
@@ -240,9 +258,11 @@ class LoopStepper(RadauStepper):
                                             f_ce=m.ce_force_from_sums(S4[i], S4[2 + i], mom[i]))
                             for i in range(2)])
 
-    def _post_scalars(self, Z, q, S4, n_last):
+    def _post_scalars(self, Z, q, S4, n_last, inner=None):
         """(res, [γ, l̃_CE, c, A0, A1, dl̃_CE/dt] after the step, y): the post-step of
-        :meth:`RadauStepper._post_res` (force outputs, one sample) without n."""
+        :meth:`RadauStepper._post_res` (force outputs) without n. Over several samples,
+        ``S4`` holds the end rate's sums too and ``inner`` the step's inputs after
+        :data:`collocation.U_NAMES` (the inner samples' τ and l_MTC, dl_MTC/dt at the end)."""
         m = self.model
         P = m.P
         res = self._balance(Z, q, S4)
@@ -251,10 +271,38 @@ class LoopStepper(RadauStepper):
         lag = ca.fmax(ca.fabs(k * Z[0] * P["l_ce_opt"] - c - m.grid.x_lo),
                       ca.fabs(k * l_ce - c - m.grid.x_lo))
         A0e, A1e = q["A"][1]
-        scalars = ca.vertcat(q["gam1"], Z[1], c, A0e, A1e, (Z[1] - q["z"]) / q["dt"])
+        if self.samples == 1:
+            zdot, inner_forces = (Z[1] - q["z"]) / q["dt"], []
+        else:
+            zdot = self._end_rate_from_sums(Z, q, S4, inner[-1])
+            inner_forces = self._inner_forces(Z, dict(q, inner=inner), zdot)
+        scalars = ca.vertcat(q["gam1"], Z[1], c, A0e, A1e, zdot)
         f_see = elements.see_force(q["lm"][1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
-        y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_last), lag, ca.mmax(ca.fabs(res)))
+        y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_last), *inner_forces, lag,
+                       ca.mmax(ca.fabs(res)))
         return res, scalars, y
+
+    def _end_rate_from_sums(self, Z, q, S, lm_rate):
+        """dl̃_CE/dt at the step's end (:meth:`RadauStepper._end_rate`) from the points'
+        sums S[4:7] = Δξ Σ_j [x_j dn_j/dt, n_j, d(n_iso x)/dx (x_j)] at the end (SX).
+
+        Eqn 2 as G(l̃_CE, l_MTC, Δξ Σ n x, M₀, mom) with F_CE from its sums (Eqn 10):
+        at fixed n, l̃_CE moves every x_j by k l_CE,opt, hence Σ n x by k l_CE,opt Σ n and
+        M₀ by k l_CE,opt Σ d(n_iso x)/dx; the reservoir's moment mom = A1 + k l_CE A0
+        moves with l̃_CE and decays at g2."""
+        m = self.model
+        P = m.P
+        z, lm, nx, M0, mom = (ca.SX.sym(v) for v in ("z", "lm", "nx", "M0", "mom"))
+        G = m.force_balance(None, z * P["l_ce_opt"], lm, None,
+                            f_ce=m.ce_force_from_sums(nx, M0, mom))
+        dG = ca.Function("balance_partials", [z, lm, nx, M0, mom, m.p],
+                         [ca.gradient(G, ca.vertcat(z, lm, nx, M0, mom))])
+        A0e, A1e = q["A"][1]
+        k, lopt = q["k"], P["l_ce_opt"]
+        mom_e = A1e + k * Z[1] * lopt * A0e
+        G_z, G_lm, G_nx, G_M0, G_mom = ca.vertsplit(dG(Z[1], q["lm"][1], S[1], S[3], mom_e, m.p))
+        G_zz = G_z + k * lopt * (G_nx * S[5] + G_M0 * S[6] + G_mom * A0e)
+        return -(G_nx * S[4] + G_lm * lm_rate - G_mom * P["g2"] * mom_e) / G_zz
 
     @cached_property
     def _syms(self):
@@ -386,31 +434,40 @@ class LoopStepper(RadauStepper):
             sh_expr, ca.jtimes(var, ca.vertcat(Zs, Qs, ps), ca.vertcat(dZs, dQs, dps))])
         sh, dvar = shared_fwd(Zm, Qm, p, dZ_all, dQ_all, dp_all)
         S4, N2, dS4, dN2T = self._points_sens(nm, Sm, sh, dvar, tuple(theta))
-        # the post-step's scalars and their derivatives; n⁺ = N2 enters X⁺ as it is
-        n_last, dS4s = ca.SX.sym("n_last"), ca.SX.sym("dS4", 4, D)
-        res, scalars, y = self._post_scalars(Zs, self._unpack(Qs), S4s, n_last)
-        rows = ca.vertcat(res, scalars, y[0])
-        post_fwd = ca.Function("post_fwd", [Zs, Qs, S4s, n_last, ps, dZs, dQs, dS4s, dps], [
-            scalars, y, ca.jtimes(rows, ca.vertcat(Zs, Qs, S4s, ps),
+        # the post-step's scalars and their derivatives; n⁺ = N2 enters X⁺ as it is. The
+        # inner samples' inputs (none for one sample per step) have no derivative
+        nS, ns = S4.numel(), self.samples
+        inner_s = ca.SX.sym("inner", self.n_input - len(collocation.U_NAMES))
+        inner_m = ca.MX.sym("inner", inner_s.sparsity())
+        n_last, dS4s, S4v = ca.SX.sym("n_last"), ca.SX.sym("dS4", nS, D), ca.SX.sym("S", nS)
+        res, scalars, y = self._post_scalars(Zs, self._unpack(Qs), S4v, n_last, inner_s)
+        # the forces whose sensitivities are wanted: at the step's end, then inside it
+        rows = ca.vertcat(res, scalars, y[0], y[3:3 + ns - 1])
+        post_fwd = ca.Function("post_fwd", [Zs, Qs, S4v, n_last, inner_s, ps, dZs, dQs, dS4s,
+                                            dps], [
+            scalars, y, ca.jtimes(rows, ca.vertcat(Zs, Qs, S4v, ps),
                                   ca.vertcat(dZs, dQs, dS4s, dps))])
-        scal, yv, T = post_fwd(Zm, Qm, S4, N2[-1], p, dZ_all, dQ_all, dS4, dp_all)
-        # rows of T: the residuals, the scalars of X⁺, the force; n⁺'s are dN2ᵀ's columns
+        scal, yv, T = post_fwd(Zm, Qm, S4, N2[-1], inner_m, p, dZ_all, dQ_all, dS4, dp_all)
+        # rows of T: the residuals, the scalars of X⁺, the forces; n⁺'s are dN2ᵀ's columns
         dZ = self._dZ(T[:2, :2], T[:2, 2:])
-        dsT = (T[2:, 2:] + ca.mtimes(T[2:, :2], dZ)).T           # nθ × (6 scalars, force)
-        dnT = dN2T[2:, :] + ca.mtimes(dZ.T, dN2T[:2, :])          # nθ × N
-        body = ca.Function("sens_body", [Zm, nm, Sm, Qm, dQm, p],
-                           [ca.vertcat(N2, scal), ca.vertcat(ca.vec(dnT), ca.vec(dsT[:, :-1])),
-                            yv, dsT[:, -1]])
+        dsT = (T[2:, 2:] + ca.mtimes(T[2:, :2], dZ)).T         # nθ × (6 scalars, forces)
+        dnT = dN2T[2:, :] + ca.mtimes(dZ.T, dN2T[:2, :])        # nθ × N
+        nsc = nx - N
+        # d force/dθ: nθ at the step's end, then nθ per inner sample (RadauStepper's order)
+        body = ca.Function("sens_body", [Zm, nm, Sm, Qm, dQm, p, inner_m],
+                           [ca.vertcat(N2, scal), ca.vertcat(ca.vec(dnT), ca.vec(dsT[:, :nsc])),
+                            yv, ca.vec(dsT[:, nsc:])])
         newton = ca.Function("sens_newton", [nm, Qm, p], [self._newton_mx(nm, Qm, p)])
         self.fused_instructions["radau_sens"] = newton.n_instructions()
 
         # Newton, the post-step, and only where the final residual exceeds NEWTON_TOL, the
         # refinement (RadauStepper._adaptive) and the post-step again
         Z = newton(n, Q, p)
-        outs = body(Z, n, SnT_sh, Q, dQ, p)
+        inner = U[len(collocation.U_NAMES):]
+        outs = body(Z, n, SnT_sh, Q, dQ, p, inner)
         nres = self.output_names.index("newton_res")
         Xn, dXn, yn, dF, taken = self._refine_branch(
-            "radau_sens", body, outs, Z, [n, SnT_sh, Q, dQ, p, X, U], (5, 6, 4),
+            "radau_sens", body, outs, Z, [n, SnT_sh, Q, dQ, p, inner, X, U], (6, 7, 4),
             outs[2][nres] > collocation.NEWTON_TOL)
         return ca.Function("radau_sens_step", [XS, U, p],
                            [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)],

@@ -100,11 +100,10 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
     return HuxleyModel(BondGrid(dxi=dxi, x_lo=0.0, x_hi=(n_points - 1) * dxi))
 
 
-#: the layout of the sensitivity steps of one sample per step: "loop" (the per-point work
-#: in loops, ``collocation_loop.LoopStepper``: code that does not grow with the window) or
+#: the layout of the sensitivity steps: "loop" (the per-point work in loops,
+#: ``collocation_loop.LoopStepper``: code that does not grow with the window) or
 #: "unrolled" (``RadauStepper``'s straight-line SX). Measured by
-#: ``scripts/benchmark_loop_step.py`` (docs/numerics.md); the steps over several samples
-#: have the unrolled layout only
+#: ``scripts/benchmark_loop_step.py`` (docs/numerics.md)
 SENS_LAYOUT = "loop"
 
 
@@ -115,7 +114,7 @@ def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str
              layout: str | None = None) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
     layout = layout or SENS_LAYOUT
-    loop = layout == "loop" and newton == "unrolled" and outputs == "force" and samples == 1
+    loop = layout == "loop" and newton == "unrolled" and outputs == "force"
     return (LoopStepper if loop else RadauStepper)(
         model, max_shift=max_shift, newton=newton, outputs=outputs, iterations=iterations,
         chord=chord, samples=samples)

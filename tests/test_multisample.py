@@ -2,7 +2,9 @@
 ``samples_per_step``; docs/numerics.md, "Steps over several samples").
 
 Run in CasADi's VM (jit=False): the multi-sample sensitivity steps are not among the
-functions the test session compiles, and the VM gives the same numbers.
+functions the test session compiles, and the VM gives the same numbers. They are laid out
+in loops (collocation_loop.LoopStepper, the default layout); one test compares them with
+the unrolled layout.
 """
 import numpy as np
 import pytest
@@ -67,6 +69,46 @@ def test_multisample_sensitivities_are_the_derivatives_of_its_force(pair):
         scale = np.max(np.abs(fd))
         tol = 1e-4 if name == "g2" else 1e-5      # as for one step per sample
         assert np.max(np.abs(J2[:, j] - fd)) <= tol * scale, name
+
+
+@pytest.mark.parametrize("refine_every_step", [False, True])
+def test_the_loop_layout_of_a_multisample_step_gives_the_unrolled_steps_numbers(
+        pair, monkeypatch, refine_every_step):
+    """The steps over two samples of the default (loop) layout compute
+    RadauStepper.sensitivity_step's numbers: forces at the steps' ends and inside them,
+    their sensitivities, the states and theirs, within rounding — on the steps of the
+    fixture's eccentric trial, and with the refinement branch taken on every step
+    (NEWTON_TOL = 0)."""
+    from huxley_casadi import collocation
+    from huxley_casadi.collocation_loop import LoopStepper
+
+    from test_simulation import _both_layouts
+
+    if refine_every_step:
+        monkeypatch.setattr(collocation, "NEWTON_TOL", 0.0)
+    *_, two, _ = pair
+    assert isinstance(two.sens_stepper, LoopStepper) and two.sens_stepper.samples == 2
+    theta = ("f1", "g2", "tau_act", "l_see_slack")
+    n = 120
+    U, pv = two._merge["U"][:, :n], P1.to_vector()
+    assert np.sum(U[len(collocation.U_NAMES)] > 0) > n // 2      # most steps span two samples
+    z0, g0 = two.initial_state(P1)
+    X0 = two.stepper.initial_state(z0, g0, P1)
+    S0 = two._initial_sensitivity(P1, z0, theta)
+    (Xa, Sa, ya), (Xb, Sb, yb) = _both_layouts(two.stepper, theta, X0, S0, U, pv, samples=2)
+    names = list(two.sens_stepper.output_names)
+    assert names[3] == "force1"
+    taken = names.index("newton_extra")
+    assert np.all(ya[taken] >= 1) == refine_every_step
+    np.testing.assert_array_equal(yb[taken], ya[taken])
+    dF = list(range(taken + 1, ya.shape[0]))
+    assert len(dF) == 2 * len(theta) and np.all(np.max(np.abs(ya[dF]), axis=1) > 0)
+    for i in [0, 3] + dF:                        # the two forces and d force/dθ
+        np.testing.assert_allclose(yb[i], ya[i], rtol=0, atol=1e-11 * np.max(np.abs(ya[i])))
+    np.testing.assert_allclose(Xb, Xa, rtol=0, atol=1e-11 * np.max(np.abs(Xa)))
+    for k in range(len(theta)):
+        np.testing.assert_allclose(Sb[:, k], Sa[:, k], rtol=0,
+                                   atol=1e-11 * np.max(np.abs(Sa[:, k])))
 
 
 def test_multisample_steps_end_at_every_stimulus_edge_and_bound_the_drift(pair, ecc):

@@ -324,7 +324,7 @@ def test_substep_grid_is_linspace_per_interval_bit_for_bit():
 
 
 
-def _both_layouts(ref, theta, X0, S0, U, pv):
+def _both_layouts(ref, theta, X0, S0, U, pv, samples=1):
     """(X, S, y) over the steps of ``U`` from (X0, S0) with the unrolled
     (RadauStepper) and the loop (LoopStepper) sensitivity step of ``ref``'s model and
     settings, each packing its state its own way (``sens_state``)."""
@@ -332,7 +332,7 @@ def _both_layouts(ref, theta, X0, S0, U, pv):
     from huxley_casadi.collocation_loop import LoopStepper
 
     kw = dict(max_shift=ref.max_shift, outputs="force", iterations=ref.iterations,
-              chord=ref.chord)
+              chord=ref.chord, samples=samples)
     out = []
     for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper)):
         traj = st.sensitivity_step(theta).mapaccum("traj", U.shape[1])
