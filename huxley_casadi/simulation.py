@@ -339,7 +339,6 @@ class Simulator:
         self.grid, self.sample_index = self.base_grid, self.base_index
         self.U = trial.interval_inputs(self.grid, self.pulse_width)
         self.substeps = np.ones(self.base_grid.size - 1, dtype=int)
-        self._tier = 0
         self._settled = False      # a collocation run succeeded with the fast stepper
         self._idas = None
         self._idas_grid = None
@@ -506,8 +505,11 @@ class Simulator:
         stats: dict = {"newton": self.stepper.newton}
         X0 = self.stepper.initial_state(z0, g0, params)
         tiers = self._tiers()
-        # start from the tier that last succeeded for this trial
-        for stepper in tiers[min(self._tier, len(tiers) - 1):]:
+        # always from the fast tier: that a trial needed the robust one at some parameter
+        # values (a fit's far start) says nothing of the next ones, and the robust tier
+        # runs in CasADi's virtual machine, which a fit would then pay at every evaluation
+        # (and for finite-difference gradients: it has no compiled sensitivities)
+        for stepper in tiers:
             if not stepper.accepts(params):
                 stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
                 continue
@@ -527,8 +529,7 @@ class Simulator:
                 stats["newton"] = stepper.newton
                 stats["iterations"] = (stepper.iterations, stepper.chord)
                 stats["newton_extra"] = int(np.sum(Y[names.index("newton_extra")]))
-                self._tier = tiers.index(stepper)
-                self._settled = self._tier == 0
+                self._settled = stepper is tiers[0]
                 break
             stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
                                  f"{int(self.substeps.sum())} steps")

@@ -168,6 +168,20 @@ def test_other_sigma_falls_back_to_robust_stepper():
     assert r.max_residual <= RESIDUAL_TOL * P1.F_max
 
 
+def test_a_run_after_a_robust_fallback_tries_the_fast_stepper_again():
+    """A trial that needed the robust stepper at some parameter values (here: another σ)
+    is stepped by the fast one again at the next values it suits: the robust stepper runs
+    in CasADi's virtual machine, and a fit whose far start needed it once paid that at
+    every later evaluation, with finite-difference gradients (a study's animal 4, 2026-12-20)."""
+    tr = sinusoid_trial(P1, 0.1e-3, 4.0, 4, "con", cycles=1)
+    sim = hc.Simulator(tr)
+    assert sim.run(P1.replace(sigma=0.06)).stats["newton"] == "rootfinder"
+    r = sim.run(P1)
+    assert r.stats["newton"] == "unrolled" and "fallback" not in r.stats
+    assert r.max_residual <= RESIDUAL_TOL * P1.F_max
+    assert sim.sensitivities(P1, ("f1",))[1].shape == (tr.t.size, 1)   # no SimulationError
+
+
 def test_simulator_reruns_without_rebuilding(trials):
     sim = hc.Simulator(trials["con"])
     a = sim.run(P1)
