@@ -685,8 +685,28 @@ def _mode_text(r: Results) -> str:
     mode = "**quick** (reduced: a subset of the trials, fewer starts)" if o.get("quick") else "full"
     return (f"Mode: {mode}; animals {', '.join(r.animals)}; identification with "
             f"{o.get('starts')} dynamic and {o.get('static_starts')} static start(s), at most "
-            f"{o.get('max_rounds')} static/dynamic rounds, seed {o.get('seed')}; "
+            f"{o.get('max_rounds')} static/dynamic rounds, {_procedure_text(o)}, "
+            f"seed {o.get('seed')}; "
             f"{'Dask scheduler ' + str(o['scheduler']) if o.get('scheduler') else str(o.get('workers')) + ' worker process(es)'}.")
+
+
+def _procedure_text(o: dict) -> str:
+    """How the identification ended (the joint fit or the alternation alone) and its
+    stage 2's steps, from the study's options (those of earlier studies lack some)."""
+    spp = o.get("samples_per_step") or 1
+    steps = (f"stage 2's sensitivity passes over up to {spp} samples per step" if spp > 1
+             else "one collocation step per sample")
+    joint = bool(o.get("joint")) and (o.get("max_rounds") or 0) > 1
+    if not joint:
+        return f"the alternation alone, {steps}"
+    dxi = o.get("joint_dxi")
+    if not dxi:
+        how = "on the default grid"
+    elif o.get("joint_single_pass"):
+        how = f"in one pass on Δξ = {dxi:g} h ({o.get('refine_solver') or 'ipopt'})"
+    else:
+        how = f"then again on Δξ = {dxi:g} h ({o.get('refine_solver') or 'ipopt'})"
+    return f"then the joint fit of all parameters {how}, {steps}"
 
 
 def build(r: Results, fig_dir: Path, tab_dir: Path) -> tuple[list[Block], list[Path], list[Path]]:

@@ -45,7 +45,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .commands.identify import JOINT_REFINED_DXI, REFINE_SOLVERS, check_joint_dxi
+from .commands.identify import JOINT_REFINED_DXI, PROCEDURE, REFINE_SOLVERS, check_joint_dxi
 from .errors import SolverFailure, UserError
 from .io import file_sha256
 from .processes import run_in_processes
@@ -66,9 +66,14 @@ QUICK = dict(
     force_length_offsets=(-1.0e-3, -0.25e-3, 0.25e-3, 0.75e-3),
     force_frequency_rates=(30.0, 100.0),
     sinusoids=((0.25e-3, 2.0), (0.50e-3, 3.0)),
+    # one round leaves no place for the joint fit; one step per sample
+    samples_per_step=1, joint=False, joint_single_pass=False, refine_solver="ipopt",
 )
-#: defaults of the full study (those of ``huxley-casadi identify``)
-FULL = dict(starts=4, static_starts=4, max_rounds=4)
+#: defaults of the full study: those of ``huxley-casadi identify`` (commands.identify.PROCEDURE)
+FULL = dict(starts=4, max_rounds=4, **PROCEDURE)
+#: the options whose default is the mode's (QUICK or FULL)
+_MODE_OPTIONS = ("starts", "static_starts", "max_rounds", "samples_per_step", "joint",
+                 "joint_single_pass", "refine_solver")
 
 #: sub-directories of the study directory
 IDENT_DIR, CHECKS_DIR, ENERGETICS_DIR, ENERGETICS_TRUTH_DIR, CROSSVAL_DIR, LOG_DIR = (
@@ -87,8 +92,10 @@ class StudyOptions:
     out : the study directory (created).
     quick : run the reduced study of :data:`QUICK`.
     animals : ids of the animals to include (None: every animal of the file).
-    starts, static_starts, max_rounds : of the identification (None: :data:`QUICK` or
-        :data:`FULL`).
+    starts, static_starts, max_rounds : of the identification. These and the four
+        options of the procedure below are None by default: :data:`QUICK`'s or
+        :data:`FULL`'s values (FULL: ``commands.identify.PROCEDURE``, the procedure that
+        passes the acceptance on every virtual animal).
     max_iter : IPOPT iteration limit per start (None: the identification's default).
     seed : seed of the identification's starts.
     workers : local worker processes (animals run in parallel, one process each).
@@ -101,9 +108,8 @@ class StudyOptions:
     samples_per_step : the identification's stage-2 collocation steps span up to this
         many samples (``identify --samples-per-step``; docs/numerics.md).
     joint : end each animal's identification with the joint fit of all parameters
-        (``identify --joint``, problems/joint.py; needs ``max_rounds`` > 1). The procedure
-        that passes the acceptance on the virtual laboratory, at ≈ 30–70 min more per
-        animal (docs/identification.md).
+        (``identify --joint``, problems/joint.py; needs ``max_rounds`` > 1: by default on
+        when there are two rounds or more, False turns it off).
     joint_dxi : grid spacing [h] of the joint fit's second pass (``identify --joint-dxi``;
         None or 0 skips it).
     refine_solver : with ``joint``, the solver of its second pass (``identify
@@ -126,18 +132,20 @@ class StudyOptions:
     fresh: bool = False
     report_only: bool = False
     sim_method: str = "collocation"
-    samples_per_step: int = 1
-    joint: bool = False
+    samples_per_step: int | None = None
+    joint: bool | None = None
     joint_dxi: float | None = JOINT_REFINED_DXI
-    refine_solver: str = "ipopt"
-    joint_single_pass: bool = False
+    refine_solver: str | None = None
+    joint_single_pass: bool | None = None
 
     def resolved(self) -> "StudyOptions":
         """The options with the mode's defaults filled in, checked (:class:`UserError`)."""
         base = QUICK if self.quick else FULL
-        pick = lambda name: base[name] if getattr(self, name) is None else getattr(self, name)  # noqa: E731
-        o = dataclasses.replace(self, starts=pick("starts"), static_starts=pick("static_starts"),
-                                max_rounds=pick("max_rounds"),
+        pick = {name: base[name] if getattr(self, name) is None else getattr(self, name)
+                for name in _MODE_OPTIONS}
+        if self.joint is None and pick["max_rounds"] < 2:
+            pick["joint"] = False          # (the default joint fit needs a second round)
+        o = dataclasses.replace(self, **pick,
                                 animals=None if self.animals is None else tuple(self.animals))
         for name in ("starts", "static_starts", "max_rounds", "workers"):
             if getattr(o, name) < 1:

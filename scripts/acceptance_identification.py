@@ -3,9 +3,11 @@
 
     python scripts/acceptance_identification.py [--data data/virtual_lab.h5]
         [--animals 1-9] [--out results/identification] [--workers 2] [--starts 4]
-        [--static-starts 4]
-        [--doc docs/identification_virtual_lab.md] [--crossval] [--report-only] [--joint]
-        [--joint-dxi DXI] [--joint-single-pass]
+        [--static-starts N] [--doc docs/identification_virtual_lab.md] [--crossval]
+        [--report-only] [--[no-]joint] [--joint-dxi DXI] [--[no-]joint-single-pass]
+        [--samples-per-step K] [--refine-solver ipopt|trf]
+
+The identification options default to ``identify``'s (commands.identify.PROCEDURE).
 
 Identifies every animal (resuming from the checkpoints in ``--out``; with
 ``--report-only`` it takes the finished ``animal_K.json`` there instead — e.g. after
@@ -220,7 +222,7 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
 
 
 def main(argv=None) -> int:
-    from huxley_casadi.commands.identify import REFINE_SOLVERS     # (a light module)
+    from huxley_casadi.commands.identify import PROCEDURE, REFINE_SOLVERS  # (a light module)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/virtual_lab.h5")
@@ -228,26 +230,29 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/identification")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--starts", type=int, default=4)
-    ap.add_argument("--static-starts", type=int, default=4, metavar="N",
+    ap.add_argument("--static-starts", type=int, default=PROCEDURE["static_starts"], metavar="N",
                     help="identify --static-starts (stage 1's starts in the first round; "
                          "default: %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--doc", default="docs/identification_virtual_lab.md")
     ap.add_argument("--crossval", action="store_true", help="also write the cross-validation matrix")
     ap.add_argument("--quiet", action="store_true")
-    ap.add_argument("--joint", action="store_true",
+    ap.add_argument("--joint", action=argparse.BooleanOptionalAction,
+                    default=PROCEDURE["joint"],
                     help="end each animal's procedure with the joint fit of all parameters "
-                         "(identify --joint)")
+                         "(identify --joint; default: %(default)s)")
     ap.add_argument("--joint-dxi", type=float, default=None, metavar="DXI",
                     help="grid spacing [h] of the joint fit's second pass (identify "
                          "--joint-dxi; default: identify's; 0 skips it)")
-    ap.add_argument("--samples-per-step", type=int, default=1, metavar="K",
+    ap.add_argument("--samples-per-step", type=int, default=PROCEDURE["samples_per_step"],
+                    metavar="K",
                     help="identify --samples-per-step (stage 2's collocation steps over up "
                          "to K samples; default: %(default)s)")
-    ap.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
+    ap.add_argument("--refine-solver", choices=REFINE_SOLVERS, default=PROCEDURE["refine_solver"],
                     help="identify --refine-solver (with --joint; default: %(default)s)")
-    ap.add_argument("--joint-single-pass", action="store_true",
-                    help="identify --joint-single-pass (with --joint)")
+    ap.add_argument("--joint-single-pass", action=argparse.BooleanOptionalAction,
+                    default=PROCEDURE["joint_single_pass"],
+                    help="identify --joint-single-pass (with --joint; default: %(default)s)")
     ap.add_argument("--report-only", action="store_true",
                     help="judge the results already in --out (animal_K.json) without "
                          "identifying anything; an animal without a result is an error")
@@ -279,13 +284,10 @@ def main(argv=None) -> int:
             d = json.loads(path.read_text())
         else:
             extra = {} if args.joint_dxi is None else {"joint_dxi": args.joint_dxi}
-            if args.samples_per_step != 1:
-                extra["samples_per_step"] = args.samples_per_step
-            if args.refine_solver != "ipopt":
-                extra["refine_solver"] = args.refine_solver
-            if args.joint_single_pass:
-                extra["joint_single_pass"] = True
             d = identify(args.data, k, args.out, starts=args.starts,
+                         samples_per_step=args.samples_per_step,
+                         refine_solver=args.refine_solver,
+                         joint_single_pass=args.joint_single_pass,
                          static_starts=args.static_starts, workers=args.workers,
                          seed=args.seed, joint=args.joint, progress=not args.quiet, **extra)
         timing[k] = 0.0 if args.report_only else time.perf_counter() - t0

@@ -34,7 +34,9 @@ TINY = ("fl_-0.50mm", "fl_0.00mm", "fl_+0.50mm", "ff_100Hz", "sin_0.10mm_4Hz_con
         "met_bleb_0.25mm_2Hz_con")
 DYN = ("ff_100Hz", "sin_0.10mm_4Hz_con")
 #: the identification run of these tests (small, so that it takes seconds)
-IDENT = ["--starts", "1", "--static-starts", "1", "--max-rounds", "1", "--workers", "1"]
+# (one round: no joint fit; one step per sample, as fake_identification records)
+IDENT = ["--starts", "1", "--static-starts", "1", "--max-rounds", "1", "--workers", "1",
+         "--samples-per-step", "1"]
 SUBCOMMANDS = ("simulate", "check", "import", "plot", "lab", "identify", "crossval",
                "energetics", "study", "export")
 

@@ -12,6 +12,7 @@ identification (exit code 2, the report written all the same), the Dask path on 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import shutil
@@ -31,7 +32,8 @@ from test_cli import SHIPPED, TINY, fake_identification, tiny_dataset
 
 pytestmark = pytest.mark.skipif(not SHIPPED.exists(), reason="data/virtual_lab.h5 not generated")
 
-OPTS = ["--starts", "1", "--static-starts", "1", "--max-rounds", "1", "--workers", "1"]
+OPTS = ["--starts", "1", "--static-starts", "1", "--max-rounds", "1", "--workers", "1",
+        "--samples-per-step", "1"]
 
 
 @pytest.fixture(scope="module")
@@ -89,8 +91,21 @@ def test_options_are_checked(tiny):
         study.StudyOptions(data=str(tiny), starts=0).resolved()
     o = study.StudyOptions(data=str(tiny), quick=True).resolved()
     assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 1)
+    assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
+        1, False, False, "ipopt")
+    # the full study's defaults: the procedure that passes the acceptance
     o = study.StudyOptions(data=str(tiny)).resolved()
-    assert (o.starts, o.static_starts, o.max_rounds) == (4, 4, 4)
+    assert (o.starts, o.static_starts, o.max_rounds) == (4, 1, 4)
+    assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
+        2, True, True, "trf")
+    assert o.joint_dxi == pytest.approx(0.025)
+    # one round leaves no place for the default joint fit: off, no error
+    o = study.StudyOptions(data=str(tiny), max_rounds=1).resolved()
+    assert not o.joint and o.max_rounds == 1
+    o = study.StudyOptions(data=str(tiny), joint=False, refine_solver="ipopt",
+                           joint_single_pass=False, samples_per_step=1).resolved()
+    assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
+        1, False, False, "ipopt")
     with pytest.raises(UserError, match="--samples-per-step"):
         study.StudyOptions(data=str(tiny), samples_per_step=0).resolved()
     # the joint fit follows round 2's stage 1: not with one round (the quick study)
@@ -100,6 +115,39 @@ def test_options_are_checked(tiny):
         study.StudyOptions(data=str(tiny), joint=True, joint_dxi=-0.1).resolved()
     o = study.StudyOptions(data=str(tiny), joint=True).resolved()
     assert o.joint and o.joint_dxi == pytest.approx(0.025)
+
+
+def test_the_command_lines_default_to_the_procedure(tiny):
+    """`identify` and `study` run commands.identify.PROCEDURE unless told otherwise; the
+    --no-… switches give the alternation alone, one step per sample."""
+    from huxley_casadi.cli import build_parser
+    from huxley_casadi.commands.identify import PROCEDURE
+    from huxley_casadi.commands.study import options_from_args
+
+    parser = build_parser()
+    a = parser.parse_args(["identify", "--data", str(tiny), "--animal", "1"])
+    assert {k: getattr(a, k) for k in PROCEDURE} == PROCEDURE
+    a = parser.parse_args(["identify", "--data", str(tiny), "--animal", "1", "--no-joint",
+                           "--no-joint-single-pass"])
+    assert not a.joint and not a.joint_single_pass
+    o = options_from_args(parser.parse_args(["study", "--data", str(tiny)])).resolved()
+    assert {k: getattr(o, k) for k in PROCEDURE} == PROCEDURE
+    o = options_from_args(parser.parse_args(
+        ["study", "--data", str(tiny), "--no-joint", "--samples-per-step", "1"])).resolved()
+    assert not o.joint and o.samples_per_step == 1 and o.static_starts == 1
+
+
+def test_the_report_names_the_procedure(tiny):
+    from huxley_casadi.report import _procedure_text
+
+    o = dataclasses.asdict(study.StudyOptions(data=str(tiny)).resolved())
+    assert _procedure_text(o) == ("then the joint fit of all parameters in one pass on Δξ = "
+                                  "0.025 h (trf), stage 2's sensitivity passes over up to 2 "
+                                  "samples per step")
+    o.update(joint_single_pass=False, refine_solver="ipopt")
+    assert "then again on Δξ = 0.025 h (ipopt)" in _procedure_text(o)
+    assert _procedure_text({**o, "max_rounds": 1}).startswith("the alternation alone")
+    assert _procedure_text({}) == "the alternation alone, one collocation step per sample"
 
 
 def test_identification_with_other_samples_per_step_is_redone(tmp_path):
@@ -343,7 +391,9 @@ def test_report_text(done):
     html = (done["out"] / "report.html").read_text()
     for s in ("Summary: this study against the article", "Table 2", "Table 3", "Table 4",
               "Table 5", "Recovered against truth", "5.1 ± 1.6", "2.3 ± 0.8", "11.4 ± 2.8",
-              "20.3 ± 12.6", "Provenance"):
+              "20.3 ± 12.6", "Provenance",
+              # the procedure (one round: no joint fit)
+              "1 static/dynamic rounds, the alternation alone, one collocation step per sample"):
         assert s in md, s
     # every figure of the Markdown is in the HTML, every image file exists
     imgs = [ln.split("](")[1].rstrip(")") for ln in md.splitlines() if ln.startswith("![")]
@@ -358,7 +408,8 @@ def test_rerun_resumes_without_redoing(done, tiny):
     out = done["out"]
     before = (out / "energetics" / "energetics_1.json").read_bytes()
     s = study.run(study.StudyOptions(data=str(tiny), out=str(out), starts=1, static_starts=1,
-                                     max_rounds=1, workers=1), stream=io.StringIO())
+                                     max_rounds=1, workers=1, samples_per_step=1),
+                  stream=io.StringIO())
     assert s.exit_code == 0
     for k in ("1", "2"):
         assert {v["status"] for v in s.tasks[k]["stages"].values()} == {"skipped"}
@@ -386,7 +437,7 @@ def test_dask_scheduler(done, tiny):
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         s = study.run(study.StudyOptions(data=str(tiny), out=str(done["out"]), starts=1,
-                                         static_starts=1, max_rounds=1,
+                                         static_starts=1, max_rounds=1, samples_per_step=1,
                                          scheduler=cluster.scheduler_address),
                       stream=io.StringIO())
     assert s.exit_code == 0 and set(s.tasks) == {"1", "2"}

@@ -20,6 +20,13 @@ from ..grid import DEFAULT_DXI
 JOINT_REFINED_DXI = DEFAULT_DXI / 2
 #: the solvers of that pass (``identification.SOLVERS``, likewise not imported here)
 REFINE_SOLVERS = ("ipopt", "trf")
+#: the procedure that ``identify`` and ``study`` run unless told otherwise, the one that
+#: passes the acceptance on every virtual animal (docs/identification.md §5): one stage-1
+#: start, stage 2's sensitivity passes over up to two samples per step, and after round
+#: 2's stage 1 the joint fit of all parameters in one pass on the JOINT_REFINED_DXI grid,
+#: by scipy's trust-region least squares. (With one round there is no joint fit.)
+PROCEDURE = dict(static_starts=1, samples_per_step=2, joint=True, joint_single_pass=True,
+                 refine_solver="trf")
 
 STATIC_UNITS = {"F_max": "N", "l_ce_opt": "m", "l_see_slack": "m", "eps_pee": "1"}
 DYNAMIC_UNITS = {"f1": "1/s", "g2": "1/s", "g3": "1/s", "tau_act": "s", "tau_deact": "s",
@@ -32,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--animal", required=True, metavar="K", help="animal id in the file")
     p.add_argument("--starts", type=int, default=4, metavar="N",
                    help="starts of the dynamic fit, seeded Sobol points (default: %(default)s)")
-    p.add_argument("--static-starts", type=int, default=4, metavar="N",
+    p.add_argument("--static-starts", type=int, default=PROCEDURE["static_starts"], metavar="N",
                    help="starts of the static fit (default: %(default)s)")
     p.add_argument("--out", default="results/identification", metavar="DIR",
                    help="output directory (default: %(default)s)")
@@ -54,22 +61,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "article's procedure); by default the first dynamic fit also fits "
                         "F_max, which the 100-Hz plateau (q < 1) leaves coupled to the "
                         "activation parameters")
-    p.add_argument("--joint", action="store_true",
-                   help="experimental: stop the alternation after round 2's static fit and "
-                        "fit all parameters together to every trial (problems/joint.py)")
+    p.add_argument("--joint", action=argparse.BooleanOptionalAction,
+                   default=PROCEDURE["joint"],
+                   help="stop the alternation after round 2's static fit and fit all "
+                        "parameters together to every trial (problems/joint.py; needs 2+ "
+                        "rounds; --no-joint: the alternation alone; default: %(default)s)")
     p.add_argument("--joint-dxi", type=float, default=JOINT_REFINED_DXI, metavar="DXI",
-                   help="with --joint: grid spacing [h] of the joint fit's second pass, from "
-                        "the first pass's optimum on the default grid; 0 skips it "
-                        "(default: %(default)s)")
-    p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
+                   help="with --joint: grid spacing [h] of the joint fit's pass on the "
+                        "refined grid (the only pass with --joint-single-pass; otherwise "
+                        "the second, from the first pass's optimum on the default grid); 0 "
+                        "skips it (default: %(default)s)")
+    p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default=PROCEDURE["refine_solver"],
                    help="with --joint: solver of the joint fit's second pass: IPOPT, or "
                         "scipy's trust-region least squares (Gauss-Newton steps; "
                         "default: %(default)s)")
-    p.add_argument("--joint-single-pass", action="store_true",
+    p.add_argument("--joint-single-pass", action=argparse.BooleanOptionalAction,
+                   default=PROCEDURE["joint_single_pass"],
                    help="with --joint: no first pass on the default grid; the joint fit runs "
                         "once, on the --joint-dxi grid with the --refine-solver, from round "
-                        "2's static fit (docs/identification.md)")
-    p.add_argument("--samples-per-step", type=int, default=1, metavar="K",
+                        "2's static fit (docs/identification.md; --no-joint-single-pass: a "
+                        "first pass on the default grid with IPOPT, then the second; "
+                        "default: %(default)s)")
+    p.add_argument("--samples-per-step", type=int, default=PROCEDURE["samples_per_step"],
+                   metavar="K",
                    help="stage 2: collocation steps over up to K samples where the force "
                         "stays within 2e-4 F_max of one step per sample (faster fits; "
                         "docs/numerics.md; default: %(default)s)")
@@ -110,12 +124,15 @@ def check_joint_dxi(joint_dxi) -> None:
         raise UserError(f"--joint-dxi {joint_dxi}: need a grid spacing ≥ 0 [h] (0 skips the pass)")
 
 
-def identify(data, animal, out, *, starts=4, static_starts=4, workers=2, scheduler=None,
-             seed=0, max_rounds=4, static_rtol=1e-3, max_iter=None, fresh=False,
-             free_F_max=True, joint=False, joint_dxi=JOINT_REFINED_DXI, progress=True,
-             stream=None, samples_per_step=1, refine_solver="ipopt",
-             joint_single_pass=False) -> dict:
+def identify(data, animal, out, *, starts=4, static_starts=PROCEDURE["static_starts"],
+             workers=2, scheduler=None, seed=0, max_rounds=4, static_rtol=1e-3,
+             max_iter=None, fresh=False, free_F_max=True, joint=PROCEDURE["joint"],
+             joint_dxi=JOINT_REFINED_DXI, progress=True, stream=None,
+             samples_per_step=PROCEDURE["samples_per_step"],
+             refine_solver=PROCEDURE["refine_solver"],
+             joint_single_pass=PROCEDURE["joint_single_pass"]) -> dict:
     """Identify one animal of the recording ``data`` and write the result files in ``out``.
+    The defaults are :data:`PROCEDURE`'s.
 
     Returns the result dict (the content of ``animal_K.json``).
     """

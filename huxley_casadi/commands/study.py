@@ -66,24 +66,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="IPOPT iteration limit per start (default: the identification's, 100)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the identification's starts (default: %(default)s)")
-    p.add_argument("--samples-per-step", type=int, default=1, metavar="K",
+    p.add_argument("--samples-per-step", type=int, default=None, metavar="K",
                    help="identification, stage 2: collocation steps over up to K samples "
                         "where the force stays within 2e-4 F_max of one step per sample "
-                        "(faster; docs/numerics.md; default: %(default)s)")
-    p.add_argument("--joint", action="store_true",
+                        f"(faster; docs/numerics.md; default: {FULL['samples_per_step']}, "
+                        f"--quick {QUICK['samples_per_step']})")
+    p.add_argument("--joint", action=argparse.BooleanOptionalAction, default=None,
                    help="end each identification with the joint fit of all parameters to "
-                        "every trial (identify --joint; the procedure that passes the "
-                        "acceptance, ≈ 30–70 min more per animal; needs 2+ rounds, so not "
-                        "with --quick)")
+                        "every trial (identify --joint; needs 2+ rounds, so not with "
+                        "--quick; --no-joint: the static/dynamic alternation alone; "
+                        "default: on, except with --quick or --max-rounds 1)")
     p.add_argument("--joint-dxi", type=float, default=JOINT_REFINED_DXI, metavar="DXI",
                    help="with --joint: grid spacing [h] of the joint fit's second pass "
                         "(default: %(default)g; 0 skips it)")
-    p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default="ipopt",
+    p.add_argument("--refine-solver", choices=REFINE_SOLVERS, default=None,
                    help="with --joint: solver of the joint fit's second pass "
-                        "(identify --refine-solver; default: %(default)s)")
-    p.add_argument("--joint-single-pass", action="store_true",
+                        f"(identify --refine-solver; default: {FULL['refine_solver']})")
+    p.add_argument("--joint-single-pass", action=argparse.BooleanOptionalAction, default=None,
                    help="with --joint: the joint fit in one pass, on the --joint-dxi grid "
-                        "(identify --joint-single-pass)")
+                        "(identify --joint-single-pass; default: "
+                        f"{'on' if FULL['joint_single_pass'] else 'off'})")
     p.add_argument("--fresh", action="store_true",
                    help="redo every stage, ignoring earlier results and checkpoints in DIR "
                         "(default: resume)")
