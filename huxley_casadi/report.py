@@ -696,13 +696,16 @@ def _procedure_text(o: dict) -> str:
     spp = o.get("samples_per_step") or 1
     steps = (f"stage 2's sensitivity passes over up to {spp} samples per step" if spp > 1
              else "one collocation step per sample")
-    joint = bool(o.get("joint")) and (o.get("max_rounds") or 0) > 1
+    from problems.dynamic import joint_options      # (what the identification applied)
+
+    joint, dxi, single_pass = joint_options(o.get("joint", False), o.get("joint_dxi"),
+                                            o.get("max_rounds") or 0,
+                                            o.get("joint_single_pass", False))
     if not joint:
         return f"the alternation alone, {steps}"
-    dxi = o.get("joint_dxi")
-    if not dxi:
+    if dxi is None:
         how = "on the default grid"
-    elif o.get("joint_single_pass"):
+    elif single_pass:
         how = f"in one pass on Δξ = {dxi:g} h ({o.get('refine_solver') or 'ipopt'})"
     else:
         how = f"then again on Δξ = {dxi:g} h ({o.get('refine_solver') or 'ipopt'})"
