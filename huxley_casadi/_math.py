@@ -25,7 +25,11 @@ def Phi(a):
 def phi(a):
     """Standard normal density."""
     if is_symbolic(a):
-        return _INV_SQRT_2PI * ca.exp(-0.5 * a * a)
+        # exp(−x·x) at x = a/√2 is the node CasADi's derivative of erf(x) in Phi builds,
+        # (2/√π) exp(−x·x): with common subexpressions eliminated, a Newton step's
+        # derivatives of Phi reuse phi's exp instead of calling exp again
+        x = a / _SQRT2
+        return _INV_SQRT_2PI * ca.exp(-x * x)
     a = np.asarray(a, dtype=float)
     return _INV_SQRT_2PI * np.exp(-0.5 * a * a)
 

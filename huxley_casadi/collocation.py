@@ -41,10 +41,10 @@ Two Newton variants give the same step:
     CasADi's ``rootfinder`` (Newton to ``abstol``, derivatives by the implicit function
     theorem), every normal evaluated.
 
-The sensitivity steps are, by default, those of
+The fast steps, plain and with sensitivities, are by default those of
 :class:`~huxley_casadi.collocation_loop.LoopStepper`: the same step with the per-point
 work in loops, whose compiled code does not grow with the window
-(``simulation.SENS_LAYOUT``; docs/numerics.md).
+(``simulation.STEP_LAYOUT``; docs/numerics.md).
 """
 from __future__ import annotations
 
@@ -198,6 +198,14 @@ class RadauStepper:
             out.append("0" if d_hi < -tail else "1" if d_lo > tail else "erf")
         return out[0], out[1]
 
+    def split_pattern(self, xc: float) -> str:
+        """The split weight Φ((x − x_split)/σ) of a point anchored at ``xc``: exactly 0
+        ("0"), exactly 1 ("1") or evaluated ("erf") anywhere within ``band`` of the anchor."""
+        tail = _TAIL * self.sigma
+        if xc + self.band - self.x_split < -tail:
+            return "0"
+        return "1" if xc - self.band - self.x_split > tail else "erf"
+
     def _normals(self, x, sig):
         """(Φa, Φb, φa, φb) at the window points, pruned where exactly 0/1 (unrolled)."""
         if self.newton == "rootfinder":
@@ -218,15 +226,8 @@ class RadauStepper:
         if self.newton == "rootfinder":
             return rates.split_weight(x, x_split, sig)
         centres = self.model.grid.x_lo + self.model.grid.offsets
-        tail = _TAIL * self.sigma
-        w = []
-        for j, xc in enumerate(centres):
-            if xc + self.band - self.x_split < -tail:
-                w.append(0.0)
-            elif xc - self.band - self.x_split > tail:
-                w.append(1.0)
-            else:
-                w.append(Phi((x[j] - x_split) / sig))
+        w = [Phi((x[j] - x_split) / sig) if (kind := self.split_pattern(xc)) == "erf"
+             else float(kind) for j, xc in enumerate(centres)]
         return ca.vertcat(*w)
 
     def _stages(self, Z, n0, q, lm, c, dt, P, k, A=None):
@@ -458,10 +459,11 @@ class RadauStepper:
         return ca.Function("newton_more", [Zs, r, X, U, p],
                            [self._update(Zs, G, J), ca.mmax(ca.fabs(G))], {"cse": True})
 
-    def _refine(self, Z, X, U, p):
+    def _refine(self, Z, *args):
         """Up to ``extra`` Newton iterations from Z (MX), each a run-time branch
         (``Function.conditional``) that is skipped once the residual is below
-        :data:`NEWTON_TOL`. Returns (Z, number of iterations taken)."""
+        :data:`NEWTON_TOL`. ``args``: the inputs of :attr:`_newton_more` after (Z, r),
+        here (X, U, p). Returns (Z, number of iterations taken)."""
         more = self._newton_more
         sym = [ca.MX.sym(more.name_in(i), more.sparsity_in(i)) for i in range(more.n_in())]
         skip = ca.Function("newton_skip", sym, sym[:2])
@@ -469,7 +471,7 @@ class RadauStepper:
         r, taken = ca.MX(ca.inf), 0
         for _ in range(self.extra):
             go = r > NEWTON_TOL
-            Z, r = branch(go, Z, r, X, U, p)
+            Z, r = branch(go, Z, r, *args)
             taken = taken + go
         return Z, taken
 
@@ -503,7 +505,7 @@ class RadauStepper:
 
     def _refine_branch(self, name, post, outs, Z, args, where, go):
         """A run-time branch (MX): ``outs`` = post(Z, *args) as they are, or, where ``go``,
-        Z refined by :meth:`_refine` (X, U, p = ``args[k]`` for k in ``where``) and
+        Z refined by :meth:`_refine` (its inputs: ``args[k]`` for k in ``where``) and
         ``post`` again (it takes the first ``post.n_in() − 1`` of ``args``). Returns the
         outputs and the number of extra iterations."""
         o_s = [ca.MX.sym(f"o{i}", o.sparsity()) for i, o in enumerate(outs)]

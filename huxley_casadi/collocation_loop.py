@@ -28,10 +28,14 @@ with the window:
   Eqn 2 from the sums, the post-step) are small SX functions called from MX, built from
   the same library pieces as the unrolled step.
 
-Only the sensitivity step (force outputs; one sample per step or several, whose end
-rate of l̃_CE takes three more sums over the points: :meth:`LoopStepper._end_rate_from_sums`)
-is laid out this way; the plain step stays :class:`RadauStepper`'s (measured faster on
-2026-12-18's machine: docs/numerics.md, "The sensitivity step in loops").
+The sensitivity step (force outputs; one sample per step or several, whose end rate of
+l̃_CE takes three more sums over the points: :meth:`LoopStepper._end_rate_from_sums`) and
+the plain step (:meth:`LoopStepper.step`: every model output, whose energetics take two
+more sums, the detachment fluxes of Eqn 11; or the force outputs) are laid out this way,
+and so is the refinement of a step that needs more Newton iterations
+(:attr:`LoopStepper._newton_more`). The plain step's unrolled code (1.4 MB) outgrows a
+1-MB L2 cache; in loops it ran 20–35 % faster on such a machine (docs/numerics.md, "The
+plain step in loops").
 """
 from __future__ import annotations
 
@@ -43,6 +47,7 @@ import numpy as np
 from . import collocation, elements, rates
 from ._math import Phi, phi
 from .collocation import RadauStepper, collocation_solve
+from .model import HuxleyModel
 
 #: shared inputs of a point function: Z (2), c, k, q·f_isom (2), dt, f1, g1, g2, g3, σ, l_CE,opt
 _N_SHARED = 13
@@ -58,21 +63,31 @@ _N_PRE = 16
 
 
 class LoopStepper(RadauStepper):
-    """:class:`RadauStepper` whose :meth:`sensitivity_step` runs the per-point work in loops
-    (module docstring). Unrolled Newton and force outputs; one sample per step or several
-    (``samples``)."""
+    """:class:`RadauStepper` whose :meth:`step` and :meth:`sensitivity_step` run the
+    per-point work in loops (module docstring). Unrolled Newton; every output or the force
+    outputs, and those over one sample per step or several (``samples``)."""
 
     def __init__(self, model, **kw):
         super().__init__(model, **kw)
-        if self.newton != "unrolled" or self.outputs != "force":
-            raise ValueError("LoopStepper: unrolled Newton and force outputs only")
+        if self.newton != "unrolled":
+            raise ValueError("LoopStepper: unrolled Newton only")
 
     # -- the point functions ------------------------------------------------------------
     @cached_property
     def _runs(self) -> list[tuple[int, int, tuple[str, str]]]:
         """(first point, end, pattern) for every run of points of one pruning pattern."""
+        return self._runs_of(self.kink_pattern)
+
+    @cached_property
+    def _runs_split(self) -> list[tuple[int, int, tuple[str, str, str]]]:
+        """:attr:`_runs` for the plain step's post-step, whose points sum the detachment
+        flux above x_split too: the pattern also says whether a point's split weight is
+        exactly 0 or 1 or evaluated (:meth:`RadauStepper._split_weight`)."""
+        return self._runs_of(lambda xc: self.kink_pattern(xc) + (self.split_pattern(xc),))
+
+    def _runs_of(self, pattern) -> list:
         centres = self.model.grid.x_lo + self.model.grid.offsets
-        pats = [self.kink_pattern(xc) for xc in centres]
+        pats = [pattern(xc) for xc in centres]
         runs, j0 = [], 0
         for j in range(1, len(pats) + 1):
             if j == len(pats) or pats[j] != pats[j0]:
@@ -87,14 +102,18 @@ class LoopStepper(RadauStepper):
 
         ``end_rate`` (steps over several samples): three more terms, those of the sums
         of :meth:`_end_rate_from_sums` at the step's end, [x2 dn/dt, N2, d(n_iso x)/dx at
-        x2], dn/dt by Eqn 7 at N2."""
+        x2], dn/dt by Eqn 7 at N2.
+
+        A pattern of three (:attr:`_runs_split`: the plain step's post-step with every
+        output) adds the point's terms of the detachment fluxes at the end (Eqn 11),
+        [g N2, w g N2] with w its split weight, and x_split as a fourth input."""
         off, n0, sh = ca.SX.sym("off"), ca.SX.sym("n0"), ca.SX.sym("sh", _N_SHARED)
         Z, c, k, qf, dt = sh[0:2], sh[2], sh[3], sh[4:6], sh[6]
         f1, g1, g2, g3, sig, lopt = (sh[i] for i in range(7, 13))
 
         def rates_iso(x):
             nrm = [None] * 4
-            for kink, (iP, ip), kind in zip((0.0, 1.0), ((0, 2), (1, 3)), pat):
+            for kink, (iP, ip), kind in zip((0.0, 1.0), ((0, 2), (1, 3)), pat[:2]):
                 if kind == "erf":
                     u = (x - kink) / sig
                     nrm[iP], nrm[ip] = Phi(u), phi(u)
@@ -104,7 +123,7 @@ class LoopStepper(RadauStepper):
             # M₀'s term (model.isometric_moment: a structurally zero f adds nothing)
             return f, g, ca.SX(0.0) if ca.SX(f).is_zero() else f / (f + g) * x
 
-        xs, alpha, beta, iso = [], [], [], []
+        xs, alpha, beta, iso, gs = [], [], [], [], []
         for i in range(2):
             l_ce = Z[i] * lopt
             x = off + k * l_ce - c                                       # Eqn 9
@@ -113,6 +132,7 @@ class LoopStepper(RadauStepper):
             alpha.append(qf[i] * f)                                      # Eqn 7 input
             beta.append(f + g)
             iso.append(iso_i)
+            gs.append(g)
         N1, N2 = collocation_solve(n0, alpha, beta, dt)
         terms = [N1 * xs[0], N2 * xs[1], iso[0], iso[1]]
         if end_rate:
@@ -120,7 +140,13 @@ class LoopStepper(RadauStepper):
             xsym = ca.SX.sym("x")
             slope = ca.substitute(ca.jacobian(rates_iso(xsym)[2], xsym), xsym, xs[1])
             terms += [xs[1] * ndot, N2, slope]
-        return off, n0, sh, N2, ca.vertcat(*terms)
+        inputs = [off, n0, sh]
+        if len(pat) == 3:
+            x_split = ca.SX.sym("x_split")
+            w = Phi((xs[1] - x_split) / sig) if pat[2] == "erf" else float(pat[2])
+            terms += [gs[1] * N2, w * gs[1] * N2]
+            inputs.append(x_split)
+        return inputs, N2, ca.vertcat(*terms)
 
     def _dp(self, theta: tuple[str, ...]) -> ca.DM:
         """dp/dθ (n_p × nθ): ones where parameter θ_j sits in p."""
@@ -135,6 +161,9 @@ class LoopStepper(RadauStepper):
         """Per run: the point function mapped over the run's points, or none:
 
         * ``"chord"``: (off, n0, shared) → the sum terms (Newton's chord iteration);
+        * ``"post"``: (off, n0, shared[, x_split]) → N2 and the sum terms of the plain
+          step's post-step: with every output (x_split an input), those of the fluxes
+          too; over several samples, those of the end rate;
         * ``"newton"``: (off, n0, shared, dqf [2]) → the sum terms and their derivatives
           along the two stage lengths; Z_i moves Z_i and q·f_isom(Z_i) (by dqf_i) only;
         * ``"sens"``: (off, n0, shared, dn0 [1 × nθ], dvar [6 × (2 + nθ)]) → N2, the sum
@@ -151,13 +180,18 @@ class LoopStepper(RadauStepper):
         key = f"_maps_{kind}_{'_'.join(theta)}"
         if key not in self.__dict__:
             out = []
-            for a, b, pat in self._runs:
-                off, n0, sh, N2, terms = self._point_expr(
-                    pat, end_rate=kind == "sens" and self.samples > 1)
-                name = f"point_{kind}{nth or ''}_{pat[0]}_{pat[1]}"
+            all_out = kind == "post" and self.outputs == "all"
+            for a, b, pat in self._runs_split if all_out else self._runs:
+                inputs, N2, terms = self._point_expr(
+                    pat, end_rate=kind in ("sens", "post") and self.samples > 1)
+                off, n0, sh = inputs[:3]
+                name = f"point_{kind}{nth or ''}_{'_'.join(pat)}"
                 if kind == "chord":
                     one = ca.Function(name, [off, n0, sh], [terms], {"cse": True})
                     reduced_in, reduced_out = [2], [0]
+                elif kind == "post":
+                    one = ca.Function(name, inputs, [N2, terms], {"cse": True})
+                    reduced_in, reduced_out = list(range(2, len(inputs))), [1]
                 elif kind == "newton":
                     dqf = ca.SX.sym("dqf", 2)
                     seed = ca.SX.zeros(_N_SHARED, 2)
@@ -195,6 +229,20 @@ class LoopStepper(RadauStepper):
                 s4, ds4 = fun(off, n[a:b].T, sh, dqf)
                 S4, dS4 = S4 + s4, dS4 + ds4
         return (dxi * S4, None) if dqf is None else (dxi * S4, dxi * dS4)
+
+    def _points_post(self, n, sh, p):
+        """(S, N2) of the plain step's post-step (MX): the points' sums (those of Eqn 10
+        at the two stages, then the fluxes' with every output or the end rate's over
+        several samples) and N2, the state's n after the step."""
+        dxi, offs = self.model.grid.dxi, self.model.grid.offsets
+        x_split = p[self.model.param_names.index("x_split")]
+        N2, S = [], 0
+        for a, b, fun in self._point_maps("post"):
+            extra = [x_split] if fun.n_in() > 3 else []
+            n2, s = fun(ca.DM(offs[a:b]).T, n[a:b].T, sh, *extra)
+            N2.append(n2)
+            S = S + s
+        return dxi * S, ca.horzcat(*N2).T
 
     def _points_sens(self, n, SnT, sh, dvar, theta):
         """(S4, N2, dS4, dN2ᵀ) for the sensitivity step: with the state's sensitivities
@@ -277,10 +325,18 @@ class LoopStepper(RadauStepper):
             zdot = self._end_rate_from_sums(Z, q, S4, inner[-1])
             inner_forces = self._inner_forces(Z, dict(q, inner=inner), zdot)
         scalars = ca.vertcat(q["gam1"], Z[1], c, A0e, A1e, zdot)
-        f_see = elements.see_force(q["lm"][1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
-        y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_last), *inner_forces, lag,
-                       ca.mmax(ca.fabs(res)))
-        return res, scalars, y
+        if self.outputs == "all":
+            # S4[4:6]: the detachment fluxes' sums (Eqn 11); the left edge feeds the
+            # reservoir, only the right edge can lose bridges (RadauStepper._post_res)
+            out = m.outputs_from_sums(q["gam1"], l_ce, q["lm"][1], S4[1], S4[3], S4[4], S4[5],
+                                      moment=A1e + k * l_ce * A0e, flux_below=P["g2"] * A0e,
+                                      n_edge=ca.fabs(n_last))
+            y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS])
+        else:
+            f_see = elements.see_force(q["lm"][1] - l_ce, P["F_max"], P["l_see_slack"],
+                                       P["eps_see"])
+            y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_last), *inner_forces)
+        return res, scalars, ca.vertcat(y, lag, ca.mmax(ca.fabs(res)))
 
     def _end_rate_from_sums(self, Z, q, S, lm_rate):
         """dl̃_CE/dt at the step's end (:meth:`RadauStepper._end_rate`) from the points'
@@ -327,12 +383,29 @@ class LoopStepper(RadauStepper):
                             [res, ca.jacobian(res, Z), ca.jacobian(res, S4)]),
                 ca.Function("newton_update", [Z, G, J], [self._update(Z, G, J)]))
 
+    @cached_property
+    def _newton_more(self) -> ca.Function:
+        """:meth:`RadauStepper._newton_more` from the point maps: one Newton iteration
+        (Z, r, n, Q, p) → (Z⁺, r⁺), r⁺ = max |G(Z)|, at the shifted n and the pre-step
+        scalars Q (MX). The refinement of a step that needs it then costs a Newton pass
+        over the points, not the unrolled step's code."""
+        shared, balance, update = self._newton_parts
+        Z, r = ca.MX.sym("Z", 2), ca.MX.sym("r")
+        n, Q, p = ca.MX.sym("n", self.N), ca.MX.sym("Q", _N_PRE), ca.MX.sym("p", self.model.p.numel())
+        sh, dqf = shared(Z, Q, p)
+        S4, dS4 = self._sums(n, sh, dqf)
+        G, G_Z, G_S = balance(Z, Q, S4, p)
+        return ca.Function("newton_more", [Z, r, n, Q, p],
+                           [update(Z, G, G_Z + ca.mtimes(G_S, dS4)), ca.mmax(ca.fabs(G))])
+
     # -- the step in MX -----------------------------------------------------------------
-    def _pre_sens(self, X, SnT, SsT, U, p, Dp):
-        """(shifted n, shifted SnT, pre-step scalars Q, dQ/dθ [16 × nθ]) at the start of a
-        sensitivity step (MX), from the state X, its sensitivities SnT (nθ × N: n) and SsT
-        (nθ × 6: the scalars), and dp/dθ = Dp."""
-        N, dxi, nth = self.N, self.model.grid.dxi, SnT.shape[0]
+    def _pre_mx(self, X, U, p, SnT=None, SsT=None, Dp=None):
+        """(shifted n, pre-step scalars Q) at the start of a step (MX), from the state X;
+        for a sensitivity step (SnT given) (shifted n, shifted SnT, Q, dQ/dθ [16 × nθ]),
+        from X, its sensitivities SnT (nθ × N: n) and SsT (nθ × 6: the scalars), and
+        dp/dθ = Dp."""
+        N, dxi = self.N, self.model.grid.dxi
+        nth = 0 if SnT is None else SnT.shape[0]
         n, xs = X[:N], X[N:]
         count, (xq, Uq, Q_expr) = self._pre_parts
         m = count(xs[1], xs[2], p)
@@ -343,10 +416,14 @@ class LoopStepper(RadauStepper):
         w1 = w0 * (j * dxi - xs[2])
         L0, L1 = ca.dot(w0, n), ca.dot(w1, n)
         xs2 = ca.vertcat(xs[:3], xs[3] + L0, xs[4] + L1, xs[5])
+        pq = self.model.p
+        if SnT is None:
+            Q = ca.Function("pre_scalars", [xq, Uq, pq], [Q_expr])(xs2, U, p)
+            n_sh = self._shift_cases(0)(m + self.max_shift, n)
+            return n_sh, Q
         dL0 = ca.mtimes(SnT, w0)
         dL1 = ca.mtimes(SnT, w1) - SsT[:, 2] * L0
         dxs2 = ca.horzcat(SsT[:, :3], SsT[:, 3] + dL0, SsT[:, 4] + dL1, SsT[:, 5]).T
-        pq = self.model.p
         dxq, dpq = ca.SX.sym("dxs", 6, nth), ca.SX.sym("dp", pq.numel(), nth)
         fwd = ca.Function("pre_scalars_fwd", [xq, Uq, pq, dxq, dpq],
                           [Q_expr, ca.jtimes(Q_expr, ca.vertcat(xq, pq), ca.vertcat(dxq, dpq))])
@@ -355,14 +432,16 @@ class LoopStepper(RadauStepper):
         return n_sh, ca.reshape(S_sh, nth, N), Q, dQ
 
     def _shift_cases(self, nth: int) -> ca.Function:
-        """(index m + max_shift, n, vec SnT) → n and vec SnT shifted by m points
+        """(index m + max_shift, n, vec SnT) → n and vec SnT shifted by m points (n alone
+        for ``nth`` = 0)
         (:meth:`RadauStepper._shift`: point j takes point j − m's values, entering points
         get 0), one run-time case per m. The window re-anchors in most steps (1524 of the
         benchmark trial's 2000), by a cell or two; with SnT stored point by point, a case
         is one contiguous copy, where the barrel shifter costs log2(max_shift) passes over
         both arrays."""
         N = self.N
-        n, v = ca.MX.sym("n", N), ca.MX.sym("S", nth * N)
+        # with no sensitivities (nθ = 0: the plain step), n alone
+        args = [ca.MX.sym("n", N)] + ([ca.MX.sym("S", nth * N)] if nth else [])
 
         def moved(x, s):            # x shifted down by s ≥ 0 entries (up by −s if s < 0)
             L = x.numel()
@@ -372,10 +451,10 @@ class LoopStepper(RadauStepper):
                 return ca.vertcat(ca.MX.zeros(s), x[:L - s]) if s else x
             return ca.vertcat(x[-s:], ca.MX.zeros(-s))
 
-        cases = [ca.Function(f"shift_{m + self.max_shift}", [n, v],
-                             [moved(n, m), moved(v, m * nth)])
+        cases = [ca.Function(f"shift_{m + self.max_shift}", args,
+                             [moved(v, m * (1 if i == 0 else nth)) for i, v in enumerate(args)])
                  for m in range(-self.max_shift, self.max_shift + 1)]
-        never = ca.Function("shift_out_of_range", [n, v], [ca.MX.nan(N), ca.MX.nan(nth * N)])
+        never = ca.Function("shift_out_of_range", args, [ca.MX.nan(v.numel()) for v in args])
         return ca.Function.conditional("shift_by", cases, never)
 
     def _newton_mx(self, n, Q, p):
@@ -408,7 +487,7 @@ class LoopStepper(RadauStepper):
         SnT = ca.reshape(XS[nx:nx + N * nth], nth, N)
         SsT = ca.reshape(XS[nx + N * nth:], nth, nx - N)
         Dp = self._dp(theta)
-        n, SnT_sh, Q, dQ = self._pre_sens(X, SnT, SsT, U, p, Dp)
+        n, SnT_sh, Q, dQ = self._pre_mx(X, U, p, SnT, SsT, Dp)
 
         # the post-step at the stage lengths Z: every direction, the two along Z, then the
         # nθ along [S; dp/dθ]
@@ -467,11 +546,46 @@ class LoopStepper(RadauStepper):
         outs = body(Z, n, SnT_sh, Q, dQ, p, inner)
         nres = self.output_names.index("newton_res")
         Xn, dXn, yn, dF, taken = self._refine_branch(
-            "radau_sens", body, outs, Z, [n, SnT_sh, Q, dQ, p, inner, X, U], (6, 7, 4),
+            "radau_sens", body, outs, Z, [n, SnT_sh, Q, dQ, p, inner], (0, 2, 4),
             outs[2][nres] > collocation.NEWTON_TOL)
         return ca.Function("radau_sens_step", [XS, U, p],
                            [ca.vertcat(Xn, dXn), ca.vertcat(yn, taken, dF)],
                            ["XS", "U", "p"], ["XSf", "y"])
+
+    @cached_property
+    def step(self) -> ca.Function:
+        """:meth:`RadauStepper.step` laid out in loops: the same inputs and outputs, every
+        model output or the force outputs (over one sample or several). The pre-step is
+        computed once, for Newton and for the post-step; the post-step's points are one
+        map per run (:meth:`_points_post`)."""
+        N = self.N
+        X, U = ca.MX.sym("X", self.n_state), ca.MX.sym("U", self.n_input)
+        p = ca.MX.sym("p", self.model.p.numel())
+        n, Q = self._pre_mx(X, U, p)
+        Zm, nm, Qm = ca.MX.sym("Z", 2), ca.MX.sym("n", N), ca.MX.sym("Q", _N_PRE)
+        inner_s = ca.SX.sym("inner", self.n_input - len(collocation.U_NAMES))
+        inner_m = ca.MX.sym("inner", inner_s.sparsity())
+        shared = self._newton_parts[0]
+        S, N2 = self._points_post(nm, shared(Zm, Qm, p)[0], p)
+        Zs, Qs, _ = self._syms
+        Sv, n_last = ca.SX.sym("S", S.numel()), ca.SX.sym("n_last")
+        _, scalars, y = self._post_scalars(Zs, self._unpack(Qs), Sv, n_last, inner_s)
+        post = ca.Function("post_scalars", [Zs, Qs, Sv, n_last, inner_s, self.model.p],
+                           [scalars, y])
+        scal, yv = post(Zm, Qm, S, N2[-1], inner_m, p)
+        body = ca.Function("step_body", [Zm, nm, Qm, p, inner_m], [ca.vertcat(N2, scal), yv])
+        newton = ca.Function("step_newton", [nm, Qm, p], [self._newton_mx(nm, Qm, p)])
+        self.fused_instructions["radau"] = newton.n_instructions()
+        # Newton, the post-step, and only where the final residual exceeds NEWTON_TOL, the
+        # refinement (RadauStepper._adaptive) and the post-step again
+        Z = newton(n, Q, p)
+        inner = U[len(collocation.U_NAMES):]
+        outs = body(Z, n, Q, p, inner)
+        nres = self.output_names.index("newton_res")
+        Xn, yn, taken = self._refine_branch("radau", body, outs, Z, [n, Q, p, inner], (0, 1, 2),
+                                            outs[1][nres] > collocation.NEWTON_TOL)
+        return ca.Function("radau_step", [X, U, p], [Xn, ca.vertcat(yn, taken)],
+                           ["X", "U", "p"], ["Xf", "y"])
 
     def sens_state(self, X, S) -> np.ndarray:
         """[X; vec(Sᵀ)]: the sensitivities of each state one after the other (the layout

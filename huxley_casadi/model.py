@@ -154,11 +154,17 @@ class HuxleyModel:
         if w is None:
             w = rates.split_weight(x, P["x_split"], P["sigma"])
         flux = g * n * self.grid.dxi
-        j2 = ca.dot(w, flux)
-        j1 = ca.sum1(flux) - j2 + flux_below      # flux of bridges kept below the grid
-        p_cb = P["c1"] * j1 + P["c2"] * j2
-        p_act = P["c3"] * gamma
-        return j1, j2, p_cb, p_act, p_cb + p_act
+        return self.energetics_from_fluxes(ca.sum1(flux), ca.dot(w, flux), gamma, flux_below)
+
+    def energetics_from_fluxes(self, flux, flux_split, gamma, flux_below=0.0):
+        """:meth:`energetics` from its two sums over the points, ``flux`` = Δξ Σ g_j n_j
+        and ``flux_split`` = Δξ Σ w_j g_j n_j (Eqn 11)."""
+        P = self.P
+        j2 = flux_split
+        j1 = flux - j2 + flux_below               # flux of bridges kept below the grid
+        p_cb = P["c1"] * j1 + P["c2"] * j2        # Eqn 11
+        p_act = P["c3"] * gamma                   # Eqn 12
+        return j1, j2, p_cb, p_act, p_cb + p_act  # Eqn 13
 
     # -- assembled expressions --------------------------------------------------------------
     @cached_property
@@ -184,18 +190,31 @@ class HuxleyModel:
         P = self.P
         if fg is None:
             fg = self.rates_at(x)
+        energetics = self.energetics(n, gamma, x, g=fg[1], w=w, flux_below=flux_below)
+        return self._outputs(gamma, l_ce, l_mtc, self.ce_force(n, x, moment, fg), energetics,
+                             ca.fmax(ca.fabs(n[0]), ca.fabs(n[-1])))
+
+    def outputs_from_sums(self, gamma, l_ce, l_mtc, nx, M0, flux, flux_split, moment=0.0,
+                          flux_below=0.0, n_edge=0.0) -> dict:
+        """:meth:`outputs_from` with the sums over the points given: ``nx``, ``M0`` of
+        :meth:`ce_force_from_sums` (Eqn 10), ``flux``, ``flux_split`` of
+        :meth:`energetics_from_fluxes` (Eqn 11); ``n_edge`` as the caller finds it."""
+        return self._outputs(gamma, l_ce, l_mtc, self.ce_force_from_sums(nx, M0, moment),
+                             self.energetics_from_fluxes(flux, flux_split, gamma, flux_below),
+                             n_edge)
+
+    def _outputs(self, gamma, l_ce, l_mtc, f_ce, energetics, n_edge) -> dict:
+        P = self.P
         q, _ = self.activation(gamma, l_ce)
         f_see = elements.see_force(l_mtc - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
         f_pee = elements.pee_force(l_ce, P["F_max"], P["l_pee_slack"], P["eps_pee"])
-        j1, j2, p_cb, p_act, p_tot = self.energetics(n, gamma, x, g=fg[1], w=w,
-                                                     flux_below=flux_below)
-        f_ce = self.ce_force(n, x, moment, fg)
+        j1, j2, p_cb, p_act, p_tot = energetics
         return dict(
             force=f_see, f_ce=f_ce, f_pee=f_pee,
             l_ce=l_ce, gamma=gamma, q=q, j1=j1, j2=j2,
             p_cb=p_cb, p_act=p_act, p_tot=p_tot,
-            residual=self.force_balance(n, l_ce, l_mtc, x, moment, fg, f_ce) * P["F_max"],
-            n_edge=ca.fmax(ca.fabs(n[0]), ca.fabs(n[-1])),
+            residual=self.force_balance(None, l_ce, l_mtc, None, f_ce=f_ce) * P["F_max"],
+            n_edge=n_edge,
         )
 
     @cached_property

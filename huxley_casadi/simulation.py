@@ -100,11 +100,12 @@ def _model(n_points: int, dxi: float) -> HuxleyModel:
     return HuxleyModel(BondGrid(dxi=dxi, x_lo=0.0, x_hi=(n_points - 1) * dxi))
 
 
-#: the layout of the sensitivity steps: "loop" (the per-point work in loops,
-#: ``collocation_loop.LoopStepper``: code that does not grow with the window) or
-#: "unrolled" (``RadauStepper``'s straight-line SX). Measured by
-#: ``scripts/benchmark_loop_step.py`` (docs/numerics.md)
-SENS_LAYOUT = "loop"
+#: the layout of the fast (unrolled-Newton) steps, plain and with sensitivities: "loop"
+#: (the per-point work in loops, ``collocation_loop.LoopStepper``: code that does not grow
+#: with the window) or "unrolled" (``RadauStepper``'s straight-line SX). Measured by
+#: ``scripts/benchmark_loop_step.py`` and ``scripts/benchmark_simulation.py``
+#: (docs/numerics.md)
+STEP_LAYOUT = "loop"
 
 
 @lru_cache(maxsize=16)
@@ -113,8 +114,8 @@ def _stepper(n_points: int, dxi: float, x_lo: float, max_shift: int, newton: str
              chord: int = CHORD_ITERATIONS, samples: int = 1,
              layout: str | None = None) -> RadauStepper:
     model = HuxleyModel(BondGrid(dxi=dxi, x_lo=x_lo, x_hi=x_lo + (n_points - 1) * dxi))
-    layout = layout or SENS_LAYOUT
-    loop = layout == "loop" and newton == "unrolled" and outputs == "force"
+    layout = layout or STEP_LAYOUT
+    loop = layout == "loop" and newton == "unrolled"
     return (LoopStepper if loop else RadauStepper)(
         model, max_shift=max_shift, newton=newton, outputs=outputs, iterations=iterations,
         chord=chord, samples=samples)

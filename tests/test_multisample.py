@@ -111,6 +111,27 @@ def test_the_loop_layout_of_a_multisample_step_gives_the_unrolled_steps_numbers(
                                    atol=1e-11 * np.max(np.abs(Sa[:, k])))
 
 
+def test_the_loop_layout_of_a_plain_multisample_step_gives_the_unrolled_steps_numbers(pair):
+    """The plain step with force outputs over two samples (LoopStepper.step, whose end
+    rate of l̃_CE comes from the points' sums) gives the unrolled step's forces at the
+    steps' ends and inside them, and its states, within rounding, over the fixture's
+    eccentric trial."""
+    from test_simulation import _plain_both_layouts
+
+    *_, two, _ = pair
+    U, pv = two._merge["U"], P1.to_vector()              # the whole trial
+    z0, g0 = two.initial_state(P1)
+    X0 = two.stepper.initial_state(z0, g0, P1)
+    ((Xa, ya), (Xb, yb)), names = _plain_both_layouts(two.stepper, X0, U, pv, "force", 2)
+    assert names[:4] == ["force", "residual", "n_edge", "force1"]
+    assert np.ptp(ya[0]) > 0.05 * P1.F_max
+    taken = names.index("newton_extra")
+    np.testing.assert_array_equal(yb[taken], ya[taken])
+    for i in (0, 3):
+        np.testing.assert_allclose(yb[i], ya[i], rtol=0, atol=1e-11 * np.max(np.abs(ya[i])))
+    np.testing.assert_allclose(Xb, Xa, rtol=0, atol=1e-11 * np.max(np.abs(Xa)))
+
+
 def test_multisample_steps_end_at_every_stimulus_edge_and_bound_the_drift(pair, ecc):
     *_, two, _ = pair
     m = two._merge

@@ -220,7 +220,7 @@ def _largest_c_function(fun) -> int:
 
 
 def test_split_sensitivity_step_equals_the_fused_one(trials, monkeypatch):
-    """In the unrolled layout (``simulation.SENS_LAYOUT = "unrolled"``), fine grids get
+    """In the unrolled layout (``simulation.STEP_LAYOUT = "unrolled"``), fine grids get
     the sensitivity step split into smaller functions (less compiler time and memory);
     forced onto the default grid, it must give the fused step's numbers over steps with
     stimulation, and its longest C function must be much shorter."""
@@ -357,7 +357,7 @@ def _both_layouts(ref, theta, X0, S0, U, pv, samples=1):
 
 def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_numbers():
     """collocation_loop.LoopStepper (the default layout of the one-sample sensitivity
-    steps, simulation.SENS_LAYOUT) computes RadauStepper.sensitivity_step with its
+    steps, simulation.STEP_LAYOUT) computes RadauStepper.sensitivity_step with its
     per-point work in loops: the same states, forces and sensitivities within rounding, on
     300 steps of a concentric sinusoid with a stimulus train (CasADi's virtual machine, no
     compiler). The default grid and a finer one (other pruning runs)."""
@@ -371,7 +371,7 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
         sim = hc.Simulator(tr, dxi=dxi, jit=False)
         sim.run(p)
         ref = sim.stepper
-        assert simulation.SENS_LAYOUT == "loop" and isinstance(sim.sens_stepper, LoopStepper)
+        assert simulation.STEP_LAYOUT == "loop" and isinstance(sim.sens_stepper, LoopStepper)
         n = 300
         z0, g0 = sim.initial_state(p)
         X0 = ref.initial_state(z0, g0, p)
@@ -396,6 +396,64 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
         for k in range(len(theta)):
             np.testing.assert_allclose(Sb[:, k], Sa[:, k], rtol=0,
                                        atol=1e-11 * np.max(np.abs(Sa[:, k])))
+
+
+def _plain_both_layouts(ref, X0, U, pv, outputs="all", samples=1):
+    """(X, y) over the steps of ``U`` from X0 with the unrolled (RadauStepper) and the
+    loop (LoopStepper) plain step of ``ref``'s model and settings; and the step's output
+    names."""
+    from huxley_casadi.collocation import RadauStepper
+    from huxley_casadi.collocation_loop import LoopStepper
+
+    kw = dict(max_shift=ref.max_shift, outputs=outputs, iterations=ref.iterations,
+              chord=ref.chord, samples=samples)
+    out = []
+    for st in (cls(ref.model, **kw) for cls in (RadauStepper, LoopStepper)):
+        X, y = st.step.mapaccum("traj", U.shape[1])(X0, U, pv)
+        out.append((np.asarray(X), np.asarray(y)))
+    return out, list(st.output_names)
+
+
+@pytest.mark.parametrize("dxi", [0.05, 0.0375])
+@pytest.mark.parametrize("refine_every_step", [False, True])
+def test_the_loop_layout_of_the_plain_step_gives_the_unrolled_steps_numbers(
+        dxi, refine_every_step, monkeypatch):
+    """collocation_loop.LoopStepper.step (the default layout of simulate's steps,
+    simulation.STEP_LAYOUT) computes RadauStepper.step with its per-point work in loops:
+    every model output — the energetics too, whose flux split at x_split makes other runs
+    of points — and the states within rounding, over the steps of a concentric sinusoid
+    up to and into its first stimulus train (CasADi's VM); and with the refinement branch
+    (its own Newton iterations over the points) taken on every step (NEWTON_TOL = 0)."""
+    from huxley_casadi import collocation, simulation
+    from huxley_casadi.collocation_loop import LoopStepper
+
+    if refine_every_step:
+        monkeypatch.setattr(collocation, "NEWTON_TOL", 0.0)
+    p = hc.Parameters.virtual_animal(1)
+    tr = sinusoid_trial(p, amplitude=0.5e-3, frequency=2.0, n_pulses=5, phase="con", cycles=1)
+    sim = hc.Simulator(tr, dxi=dxi, jit=False)
+    assert simulation.STEP_LAYOUT == "loop" and isinstance(sim.stepper, LoopStepper)
+    ref = sim.stepper
+    z0, g0 = sim.initial_state(p)
+    X0 = ref.initial_state(z0, g0, p)
+    on = int(np.argmax(sim.Ustep[0] > 0))                # the first stimulated interval
+    n = on + (25 if refine_every_step else 200)
+    ((Xa, ya), (Xb, yb)), names = _plain_both_layouts(ref, X0, sim.Ustep[:, :n], p.to_vector())
+    taken = names.index("newton_extra")
+    assert np.all(ya[taken] >= 1) == refine_every_step
+    np.testing.assert_array_equal(yb[taken], ya[taken])
+    for name in ("force", "j1", "j2", "p_tot"):           # they move in these steps
+        assert np.ptp(ya[names.index(name)]) > 0.05 * np.max(np.abs(ya[names.index(name)]))
+    # every output to rounding (the loop layout sums the points run by run, in another
+    # order); the force-balance and Newton residuals are themselves rounding, so they
+    # are bounded absolutely
+    noise = [names.index("residual"), names.index("newton_res")]
+    keep = [i for i in range(taken) if i not in noise]
+    scale = np.max(np.abs(ya[keep]), axis=1, keepdims=True)
+    assert np.all(np.abs(yb[keep] - ya[keep]) <= 1e-11 * scale)
+    assert np.max(np.abs(yb[noise[0]])) <= 1e-10 * p.F_max
+    assert np.max(np.abs(yb[noise[1]])) <= 1e-10
+    np.testing.assert_allclose(Xb, Xa, rtol=0, atol=1e-11 * np.max(np.abs(Xa)))
 
 
 def test_the_loop_layouts_refinement_branch_gives_the_unrolled_steps_numbers(monkeypatch):
