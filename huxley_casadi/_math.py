@@ -8,6 +8,8 @@ import numpy as np
 from scipy import special
 
 _SQRT2 = math.sqrt(2.0)
+#: symbolic Phi and phi multiply by 1/√2: a division costs several multiplications
+_INV_SQRT2 = 1.0 / _SQRT2
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 
 
@@ -18,7 +20,7 @@ def is_symbolic(*xs) -> bool:
 def Phi(a):
     """Standard normal CDF."""
     if is_symbolic(a):
-        return 0.5 * (1.0 + ca.erf(a / _SQRT2))
+        return 0.5 * (1.0 + ca.erf(a * _INV_SQRT2))
     return 0.5 * (1.0 + special.erf(np.asarray(a, dtype=float) / _SQRT2))
 
 
@@ -28,7 +30,7 @@ def phi(a):
         # exp(−x·x) at x = a/√2 is the node CasADi's derivative of erf(x) in Phi builds,
         # (2/√π) exp(−x·x): with common subexpressions eliminated, a Newton step's
         # derivatives of Phi reuse phi's exp instead of calling exp again
-        x = a / _SQRT2
+        x = a * _INV_SQRT2
         return _INV_SQRT_2PI * ca.exp(-x * x)
     a = np.asarray(a, dtype=float)
     return _INV_SQRT_2PI * np.exp(-0.5 * a * a)

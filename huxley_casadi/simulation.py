@@ -53,8 +53,12 @@ MAX_DRIFT = 0.2
 #: the next stepper tier (more iterations) is tried
 DIVERGED = 1e-5
 MAX_PASSES = 8
-#: the fast stepper's fixed Newton and chord iterations per step (docs/numerics.md)
-NEWTON_ITERATIONS, CHORD_ITERATIONS = 2, 1
+#: the fast stepper's fixed Newton and chord iterations per step (docs/numerics.md): the
+#: few steps still above NEWTON_TOL after two Newton iterations (74 of the benchmark
+#: trial's 2000) take the refinement branch, which costs less than a chord iteration on
+#: every step (2026-12-20, the steps in loops: plain runs 25–30 % faster, sensitivities
+#: as fast). Plain and sensitivity steps iterate alike, so their forces agree to rounding
+NEWTON_ITERATIONS, CHORD_ITERATIONS = 2, 0
 MAX_SUBSTEPS = 512
 #: a step over several samples is kept only where its force (at its end and inside) is
 #: within this (× F_max) of the one-step-per-sample run with the same parameters; else it
@@ -456,8 +460,8 @@ class Simulator:
                         self.samples_per_step)
 
     def _tiers(self):
-        """Steppers tried in turn: fast (2 Newton + 1 chord iteration, and extra Newton
-        iterations on the steps that need them), robust (CasADi rootfinder)."""
+        """Steppers tried in turn: fast (:data:`NEWTON_ITERATIONS` Newton iterations, and
+        extra ones on the steps that need them), robust (CasADi rootfinder)."""
         if self.stepper.newton == "rootfinder":
             return [self.stepper]
         return [self.stepper, self._get_stepper("rootfinder")]

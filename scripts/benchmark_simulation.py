@@ -77,6 +77,13 @@ def truncated(tr: hc.Trial, duration: float) -> hc.Trial:
                     name=f"{tr.name} (first {duration:g} s)")
 
 
+def library_mb(fun: ca.Function) -> float:
+    """Size [MB] of ``fun``'s compiled library in the cache (0 if it is not there)."""
+    from huxley_casadi.jit import DEFAULT_FLAGS, _Job
+    so = _Job(fun, DEFAULT_FLAGS).so
+    return so.stat().st_size / 1e6 if so.exists() else 0.0
+
+
 def best_of(f, repeat):
     ts = []
     for _ in range(repeat):
@@ -131,10 +138,11 @@ def main(argv=None) -> int:
     sim = hc.Simulator(tr)
     r = sim.run(p)
     t_compile = time.perf_counter() - t0
-    say(f"model build (SX step, {stepper.fused_instructions['radau']} instructions without the "
-        f"extra Newton iterations): {t_build:.2f} s; "
-        f"compile (gcc, cold cache) and first run: {t_compile:.2f} s; later builds load the "
-        f"cached library")
+    say(f"model build (the step, layout {simulation.STEP_LAYOUT!r}: "
+        f"{type(stepper).__name__}, {stepper.iterations} Newton + {stepper.chord} chord "
+        f"iterations): {t_build:.2f} s; compile (gcc, cold cache) and first run: "
+        f"{t_compile:.2f} s, a {library_mb(stepper.step):.2f} MB library; later builds load "
+        f"the cached library")
     t0 = time.perf_counter()
     hc.Simulator(tr)
     say(f"Simulator construction with a warm cache: {time.perf_counter() - t0:.3f} s")
@@ -144,6 +152,21 @@ def main(argv=None) -> int:
         f"(median {tmed / T * 1e3:.1f}); states {r.n_states} (window of {sim.model.N} points + γ + l_CE); "
         f"steps {r.stats['steps']} ({r.stats['newton_extra']} extra Newton iterations in all); "
         f"max residual {r.max_residual / p.F_max:.1e} F_max")
+    # the other layout, side by side: the unrolled straight-line SX step (its code grows
+    # with the window; docs/numerics.md, "The plain step in loops")
+    layout, simulation.STEP_LAYOUT = simulation.STEP_LAYOUT, "unrolled"
+    try:
+        sim_u = hc.Simulator(tr)
+        t0 = time.perf_counter()
+        sim_u.run(p)
+        t_u = time.perf_counter() - t0
+    finally:
+        simulation.STEP_LAYOUT = layout
+    tmin_u, tmed_u, _ = best_of(lambda: sim_u.run(p), args.repeat)
+    say(f"collocation, unrolled layout (RadauStepper: {sim_u.stepper.fused_instructions['radau']} "
+        f"SX instructions, a {library_mb(sim_u.stepper.step):.2f} MB library; compile and first "
+        f"run {t_u:.1f} s): {tmin_u / T * 1e3:.1f} ms per simulated s (median "
+        f"{tmed_u / T * 1e3:.1f}); the default layout is {tmin_u / tmin:.2f}× faster")
     sim_vm = hc.Simulator(tr, jit=False)
     tmin_vm, _, _ = best_of(lambda: sim_vm.run(p), max(1, args.repeat // 2))
     say(f"collocation in the CasADi VM (no compile): {tmin_vm / T * 1e3:.1f} ms per simulated s "
@@ -187,6 +210,8 @@ def main(argv=None) -> int:
     say("")
     say(f"targets: ≤ 50 ms per simulated s → {tmin / T * 1e3:.1f} ms; sensitivities ≤ 5× → "
         f"{ratio:.1f}×")
+    say(f"machine reference at the end: {reference_compiled():.2f} ns per instruction of the "
+        f"compiled kernel, load average {os.getloadavg()[0]:.2f}")
     if old is None:
         os.environ.pop("HUXLEY_CASADI_CACHE", None)
     else:

@@ -451,7 +451,12 @@ def test_force_velocity_derivatives(fv, animal1):
             dn[i] -= hp
             fdp = (F(v0, up) - F(v0, dn)) / (2 * hp)
             scale = np.maximum(np.abs(fdp), 1e-8 * np.abs(F(v0, pv)) / pv[i])
-            np.testing.assert_array_less(np.abs(Jp[:, i] - fdp), 1e-5 * scale + 1e-12)
+            # the difference quotient's own resolution: F(up) and F(dn) are each rounded
+            # (half an ulp of |F|), which for a derivative that is zero (f_rel in σ at v = 0:
+            # F = 1 by M₀'s normalisation, AD 5e-19) leaves up to eps |F| / (2 hp) = 1.1e-9
+            rounding = np.finfo(float).eps * np.abs(F(v0, pv)) / hp
+            np.testing.assert_array_less(np.abs(Jp[:, i] - fdp),
+                                         1e-5 * scale + 1e-12 + rounding)
 
 
 # -- parameter files and the command line -------------------------------------------------
