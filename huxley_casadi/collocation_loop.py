@@ -55,6 +55,10 @@ _N_SHARED = 13
 #: Z, c, k, q·f_isom. dt comes from the input U (no derivative); the parameters' seeds are
 #: known when the step is built (rows of :meth:`LoopStepper._dp`)
 _N_VARYING = 6
+#: points per call of the plain and Newton point functions: a map copies the shared
+#: inputs for every call and calls the function once per call (docs/numerics.md, "The
+#: plain step in loops"); the sensitivity maps take one point per call
+POINTS_PER_CALL = 4
 #: the parameters among the shared inputs
 _SHARED_PARAMS = ("f1", "g1", "g2", "g3", "sigma", "l_ce_opt")
 #: scalar quantities of the pre-step: c, k, q (2), l_MTC (2), dt, reservoir moments at the
@@ -95,10 +99,12 @@ class LoopStepper(RadauStepper):
                 j0 = j
         return runs
 
-    def _point_expr(self, pat, end_rate: bool = False):
+    def _point_expr(self, pat, end_rate: bool = False, points: int = 1):
         """One point's (offset, n0, shared) → N2 and its terms of the two stages' sums of
         Eqn 10, [N1 x1, N2 x2, n_iso(x1) x1, n_iso(x2) x2] (SX), for pruning pattern
-        ``pat``: the expressions of :meth:`RadauStepper._stages` for that point.
+        ``pat``: the expressions of :meth:`RadauStepper._stages` for that point. With
+        ``points`` > 1, as many points of the pattern at once: offsets, n0 and N2 of that
+        length, the terms summed over them.
 
         ``end_rate`` (steps over several samples): three more terms, those of the sums
         of :meth:`_end_rate_from_sums` at the step's end, [x2 dn/dt, N2, d(n_iso x)/dx at
@@ -107,7 +113,8 @@ class LoopStepper(RadauStepper):
         A pattern of three (:attr:`_runs_split`: the plain step's post-step with every
         output) adds the point's terms of the detachment fluxes at the end (Eqn 11),
         [g N2, w g N2] with w its split weight, and x_split as a fourth input."""
-        off, n0, sh = ca.SX.sym("off"), ca.SX.sym("n0"), ca.SX.sym("sh", _N_SHARED)
+        off, n0 = ca.SX.sym("off", points), ca.SX.sym("n0", points)
+        sh = ca.SX.sym("sh", _N_SHARED)
         Z, c, k, qf, dt = sh[0:2], sh[2], sh[3], sh[4:6], sh[6]
         f1, g1, g2, g3, sig, lopt = (sh[i] for i in range(7, 13))
 
@@ -140,7 +147,8 @@ class LoopStepper(RadauStepper):
         if end_rate:
             ndot = alpha[1] - beta[1] * N2                               # Eqn 7
             xsym = ca.SX.sym("x")
-            slope = ca.substitute(ca.jacobian(rates_iso(xsym)[2], xsym), xsym, xs[1])
+            slope = ca.jacobian(rates_iso(xsym)[2], xsym)
+            slope = ca.vertcat(*[ca.substitute(slope, xsym, xs[1][j]) for j in range(points)])
             terms += [xs[1] * ndot, N2, slope]
         inputs = [off, n0, sh]
         if len(pat) == 3:
@@ -148,7 +156,7 @@ class LoopStepper(RadauStepper):
             w = Phi((xs[1] - x_split) * inv_sig) if pat[2] == "erf" else float(pat[2])
             terms += [gs[1] * N2, w * gs[1] * N2]
             inputs.append(x_split)
-        return inputs, N2, ca.vertcat(*terms)
+        return inputs, N2, ca.vertcat(*[ca.sum1(ca.SX(t)) for t in terms])
 
     def _dp(self, theta: tuple[str, ...]) -> ca.DM:
         """dp/dθ (n_p × nθ): ones where parameter θ_j sits in p."""
@@ -181,13 +189,19 @@ class LoopStepper(RadauStepper):
         rows = [self.model.param_names.index(name) for name in _SHARED_PARAMS]
         key = f"_maps_{kind}_{'_'.join(theta)}"
         if key not in self.__dict__:
-            out = []
+            out, ones = [], {}
             all_out = kind == "post" and self.outputs == "all"
-            for a, b, pat in self._runs_split if all_out else self._runs:
+            block = 1 if kind == "sens" else POINTS_PER_CALL
+            for a, b, pat, K in self._blocks(self._runs_split if all_out else self._runs, block):
+                if (pat, K) in ones:
+                    one, reduced_in, reduced_out = ones[pat, K]
+                    out.append((a, b, K, one.map(f"{one.name()}_map{a}", "serial", (b - a) // K,
+                                                 reduced_in, reduced_out)))
+                    continue
                 inputs, N2, terms = self._point_expr(
-                    pat, end_rate=kind in ("sens", "post") and self.samples > 1)
+                    pat, end_rate=kind in ("sens", "post") and self.samples > 1, points=K)
                 off, n0, sh = inputs[:3]
-                name = f"point_{kind}{nth or ''}_{'_'.join(pat)}"
+                name = f"point_{kind}{nth or ''}_{'_'.join(pat)}_{K}"
                 if kind == "chord":
                     one = ca.Function(name, [off, n0, sh], [terms], {"cse": True})
                     reduced_in, reduced_out = [2], [0]
@@ -213,22 +227,43 @@ class LoopStepper(RadauStepper):
                                       [N2, terms, ca.jtimes(N2, v, seed),
                                        ca.jtimes(terms, v, seed)], {"cse": True})
                     reduced_in, reduced_out = [2, 4], [1, 3]
-                out.append((a, b, one.map(f"{name}_map{a}", "serial", b - a, reduced_in,
-                                          reduced_out)))
+                ones[pat, K] = one, reduced_in, reduced_out
+                out.append((a, b, K, one.map(f"{name}_map{a}", "serial", (b - a) // K,
+                                             reduced_in, reduced_out)))
             self.__dict__[key] = out
         return self.__dict__[key]
+
+    @staticmethod
+    def _blocks(runs, block: int) -> list[tuple[int, int, tuple, int]]:
+        """The runs cut into (first, end, pattern, K): calls of K points each, K = ``block``
+        for the bulk of a run and its remainder once."""
+        out = []
+        for a, b, pat in runs:
+            bulk = a + (b - a) // block * block
+            if bulk > a:
+                out.append((a, bulk, pat, block))
+            if b > bulk:
+                out.append((bulk, b, pat, b - bulk))
+        return out
+
+    def _map_args(self, a, b, K, n):
+        """The offsets and n of points a … b − 1 as a map over calls of K points takes
+        them: K × calls, a call's points in a column."""
+        calls = (b - a) // K
+        off = ca.DM(self.model.grid.offsets[a:b].reshape(calls, K).T)
+        return off, ca.reshape(n[a:b], K, calls)
 
     def _sums(self, n, sh, dqf=None):
         """S4 = Δξ Σ_j [N1 x1, N2 x2, n_iso x1, n_iso x2] (the sums of Eqn 10 at the two
         stages) and, with ``dqf`` = d(q·f_isom(Z_i))/dZ_i (2), ∂S4/∂Z (MX; Newton)."""
-        dxi, offs = self.model.grid.dxi, self.model.grid.offsets
+        dxi = self.model.grid.dxi
         S4, dS4 = 0, 0
-        for a, b, fun in self._point_maps("chord" if dqf is None else "newton"):
-            off = ca.DM(offs[a:b]).T
+        for a, b, K, fun in self._point_maps("chord" if dqf is None else "newton"):
+            off, nk = self._map_args(a, b, K, n)
             if dqf is None:
-                S4 = S4 + fun(off, n[a:b].T, sh)
+                S4 = S4 + fun(off, nk, sh)
             else:
-                s4, ds4 = fun(off, n[a:b].T, sh, dqf)
+                s4, ds4 = fun(off, nk, sh, dqf)
                 S4, dS4 = S4 + s4, dS4 + ds4
         return (dxi * S4, None) if dqf is None else (dxi * S4, dxi * dS4)
 
@@ -236,15 +271,14 @@ class LoopStepper(RadauStepper):
         """(S, N2) of the plain step's post-step (MX): the points' sums (those of Eqn 10
         at the two stages, then the fluxes' with every output or the end rate's over
         several samples) and N2, the state's n after the step."""
-        dxi, offs = self.model.grid.dxi, self.model.grid.offsets
         x_split = p[self.model.param_names.index("x_split")]
         N2, S = [], 0
-        for a, b, fun in self._point_maps("post"):
+        for a, b, K, fun in self._point_maps("post"):
             extra = [x_split] if fun.n_in() > 3 else []
-            n2, s = fun(ca.DM(offs[a:b]).T, n[a:b].T, sh, *extra)
-            N2.append(n2)
+            n2, s = fun(*self._map_args(a, b, K, n), sh, *extra)
+            N2.append(ca.reshape(n2, b - a, 1))
             S = S + s
-        return dxi * S, ca.horzcat(*N2).T
+        return self.model.grid.dxi * S, ca.vertcat(*N2)
 
     def _points_sens(self, n, SnT, sh, dvar, theta):
         """(S4, N2, dS4, dN2ᵀ) for the sensitivity step: with the state's sensitivities
@@ -255,7 +289,7 @@ class LoopStepper(RadauStepper):
         nth = SnT.shape[0]
         D = 2 + nth
         N2, S4, dN2T, dS4 = [], 0, [], 0
-        for a, b, fun in self._point_maps("sens", theta):
+        for a, b, _, fun in self._point_maps("sens", theta):       # one point per call
             m = b - a
             off = ca.DM(offs[a:b]).T
             # columns a:b of SnT are contiguous: the points' seeds one after the other

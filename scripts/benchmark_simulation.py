@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import huxley_casadi as hc  # noqa: E402
 from huxley_casadi import simulation  # noqa: E402
+from huxley_casadi.collocation import RadauStepper  # noqa: E402
 
 
 def bench_trial(p: hc.Parameters) -> hc.Trial:
@@ -154,14 +155,14 @@ def main(argv=None) -> int:
         f"max residual {r.max_residual / p.F_max:.1e} F_max")
     # the other layout, side by side: the unrolled straight-line SX step (its code grows
     # with the window; docs/numerics.md, "The plain step in loops")
-    layout, simulation.STEP_LAYOUT = simulation.STEP_LAYOUT, "unrolled"
-    try:
-        sim_u = hc.Simulator(tr)
-        t0 = time.perf_counter()
-        sim_u.run(p)
-        t_u = time.perf_counter() - t0
-    finally:
-        simulation.STEP_LAYOUT = layout
+    sim_u = hc.Simulator(tr)
+    st = sim_u.stepper
+    sim_u.stepper = simulation._stepper(st.N, sim_u.dxi, sim_u.x_lo, st.max_shift, "unrolled",
+                                        "all", st.iterations, st.chord, 1, "unrolled")
+    assert type(sim_u.stepper) is RadauStepper
+    t0 = time.perf_counter()
+    sim_u.run(p)
+    t_u = time.perf_counter() - t0
     tmin_u, tmed_u, _ = best_of(lambda: sim_u.run(p), args.repeat)
     say(f"collocation, unrolled layout (RadauStepper: {sim_u.stepper.fused_instructions['radau']} "
         f"SX instructions, a {library_mb(sim_u.stepper.step):.2f} MB library; compile and first "
