@@ -2,7 +2,8 @@
 
 CasADi's own ``jit`` option recompiles in every process; a collocation step takes gcc a
 few seconds and its sensitivity step tens of seconds, so we generate the C code once,
-compile it into a cache directory keyed by a hash of the code and the flags, and load it
+compile it (flags by the code's size: :func:`flags_for`) into a cache directory keyed by a
+hash of the code and the flags, and load it
 with ``casadi.external``. Compilation holds a lock per key and writes to a temporary name
 that it renames (atomic), so parallel processes share the cache and compile once.
 
@@ -30,6 +31,23 @@ import casadi as ca
 #: -O1 compiles these long straight-line functions several times faster than -O2/-O3 and
 #: runs within a few percent of them (measured: scripts/benchmark_simulation.py).
 DEFAULT_FLAGS = ("-O1", "-fPIC", "-shared")
+#: generated C up to this size compiles with :data:`SMALL_CODE_FLAGS` instead: the steps
+#: in loops are 0.3–0.5 MB of C, which gcc -O3 compiles in 4.0 and 6.6 s (-O1: 2.5 and
+#: 4.3 s), and the plain step ran 7–9 % faster (2026-12-20, measured side by side twice;
+#: -O2 no faster than -O1). The unrolled steps are megabytes of straight-line code (the
+#: default grid's plain step 1.9 MB)
+SMALL_CODE_BYTES = 1_000_000
+SMALL_CODE_FLAGS = ("-O3", "-fPIC", "-shared")
+
+
+def flags_for(code: str, flags=None) -> tuple[str, ...]:
+    """The compiler flags for generated C ``code``: ``flags`` if given, else by its size
+    (:data:`SMALL_CODE_BYTES`)."""
+    if flags is not None:
+        return tuple(flags)
+    return SMALL_CODE_FLAGS if len(code) <= SMALL_CODE_BYTES else DEFAULT_FLAGS
+
+
 _warned = False
 
 
@@ -43,8 +61,9 @@ def compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
 
 
-def compiled(fun: ca.Function, flags=DEFAULT_FLAGS) -> ca.Function:
-    """``fun`` as a compiled external Function (same name, inputs and outputs)."""
+def compiled(fun: ca.Function, flags=None) -> ca.Function:
+    """``fun`` as a compiled external Function (same name, inputs and outputs); ``flags``
+    the compiler's, by default chosen by the code's size (:func:`flags_for`)."""
     global _warned
     cc = compiler()
     if cc is None or os.environ.get("HUXLEY_CASADI_NO_JIT"):
@@ -58,7 +77,7 @@ def compiled(fun: ca.Function, flags=DEFAULT_FLAGS) -> ca.Function:
     return ca.external(job.name, str(job.so))
 
 
-def compile_many(recipes, flags=DEFAULT_FLAGS, jobs: int | None = None,
+def compile_many(recipes, flags=None, jobs: int | None = None,
                  progress=None) -> list[str]:
     """Compile functions into the cache, up to ``jobs`` compilers at once (default: the
     number of CPUs), so that a later :func:`compiled` of each only loads it.
@@ -178,7 +197,8 @@ def source_hash() -> str:
 
 
 def _digest(key: str, flags) -> str:
-    return hashlib.sha1(f"{key} | {' '.join(flags)} | {ca.__version__}".encode()).hexdigest()[:20]
+    fl = "by code size" if flags is None else " ".join(flags)
+    return hashlib.sha1(f"{key} | {fl} | {ca.__version__}".encode()).hexdigest()[:20]
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -190,13 +210,14 @@ def _write_atomic(path: Path, text: str) -> None:
 class _Job:
     """One function's generated C code and its place in the cache."""
 
-    def __init__(self, fun: ca.Function, flags):
-        self.name, self.flags = fun.name(), tuple(flags)
+    def __init__(self, fun: ca.Function, flags=None):
+        self.name = fun.name()
         with tempfile.TemporaryDirectory() as tmp:
             cg = ca.CodeGenerator(f"{self.name}.c", {"with_header": False})
             cg.add(fun)
             cg.generate(str(Path(tmp)) + os.sep)
             self.code = (Path(tmp) / f"{self.name}.c").read_text()
+        self.flags = flags_for(self.code, flags)
         self.key = hashlib.sha1((self.code + " ".join(self.flags) + ca.__version__).encode()
                                 ).hexdigest()[:16]
         self.so = cache_dir() / f"{self.name}_{self.key}.so"

@@ -63,7 +63,8 @@ def main(argv=None) -> int:
         layout = (f"unrolled layout, {'fused' if st.N <= collocation.SENS_FUSE_POINTS else 'split'} "
                   f"step, SENS_FUSE_POINTS {collocation.SENS_FUSE_POINTS}, SENS_DIRECTIONS "
                   f"{collocation.SENS_DIRECTIONS}")
-    print(f"window {st.N} points ({layout}); flags {' '.join(jit.DEFAULT_FLAGS)}; {version}; "
+    print(f"window {st.N} points ({layout}); flags {' '.join(jit.SMALL_CODE_FLAGS)} for C up "
+          f"to {jit.SMALL_CODE_BYTES / 1e6:g} MB, else {' '.join(jit.DEFAULT_FLAGS)}; {version}; "
           f"CasADi {ca.__version__}; {os.cpu_count()} cores, load average "
           f"{os.getloadavg()[0]:.2f} at start; cache {cache}")
     print()

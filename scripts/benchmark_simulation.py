@@ -80,8 +80,8 @@ def truncated(tr: hc.Trial, duration: float) -> hc.Trial:
 
 def library_mb(fun: ca.Function) -> float:
     """Size [MB] of ``fun``'s compiled library in the cache (0 if it is not there)."""
-    from huxley_casadi.jit import DEFAULT_FLAGS, _Job
-    so = _Job(fun, DEFAULT_FLAGS).so
+    from huxley_casadi.jit import _Job
+    so = _Job(fun).so
     return so.stat().st_size / 1e6 if so.exists() else 0.0
 
 

@@ -165,3 +165,24 @@ def test_identification_compiles_the_steps_its_options_need(monkeypatch):
     dynamic.compile_steps(max_rounds=4, joint=True, joint_dxi=None, samples_per_step=2,
                           joint_single_pass=True)
     assert (g(dynamic.SENS_NAMES), False) in kinds(seen[-1])
+
+
+def test_the_flags_follow_the_size_of_the_code(cache, monkeypatch):
+    """Small generated C (the steps in loops) compiles with SMALL_CODE_FLAGS, larger C (the
+    unrolled steps) with DEFAULT_FLAGS; given flags are used as they are, and the library
+    is cached under its flags."""
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("hc_test_flags", [x], [ca.sin(x) * x])
+    seen = []
+    real = jit._compile
+    monkeypatch.setattr(jit, "_compile", lambda cc, flags, *a: (seen.append(flags), real(cc, flags, *a)))
+    small = jit._Job(f)
+    assert small.flags == jit.SMALL_CODE_FLAGS == jit.flags_for(small.code)
+    assert jit.flags_for("x" * (jit.SMALL_CODE_BYTES + 1)) == jit.DEFAULT_FLAGS
+    assert jit._Job(f, jit.DEFAULT_FLAGS).flags == jit.DEFAULT_FLAGS
+    v = np.array([0.1, -0.2, 0.3])
+    for flags in (None, jit.DEFAULT_FLAGS):
+        np.testing.assert_allclose(np.asarray(jit.compiled(f, flags)(v)).ravel(), np.sin(v) * v,
+                                   rtol=1e-15)
+    assert seen == [jit.SMALL_CODE_FLAGS, jit.DEFAULT_FLAGS]
+    assert len(list(cache.glob("hc_test_flags_*.so"))) == 2
