@@ -1,16 +1,17 @@
-"""The collocation sensitivity step with its per-point work in loops (docs/numerics.md).
+"""The collocation steps with their per-point work in loops (docs/numerics.md).
 
-:class:`RadauStepper`'s sensitivity step is one straight-line SX function: its compiled
-code grows with the bond-length window (4.8 MB for the default 131 points, 0.025 h's
-needs splitting to compile at all) and runs at about three times the cost per instruction
-of the plain step, whose code fits the cache. :class:`LoopStepper` computes the same step
-(forces, states and sensitivities within rounding: test) with code that does not grow
-with the window:
+:class:`RadauStepper`'s steps are straight-line SX functions: their compiled code grows
+with the bond-length window (the sensitivity step 4.8 MB for the default 131 points,
+0.025 h's needs splitting to compile at all; the plain step 1.3 MB) and runs slower per
+instruction once it outgrows the cache. :class:`LoopStepper` computes the same steps
+(forces, every output, states and sensitivities within rounding: tests) with code that
+does not grow with the window:
 
 * the per-point part of the stages — Eqn 9, the smoothed rates (MODEL.md §5), the 2 × 2
   Radau IIA system of Eqn 7 (:func:`collocation.collocation_solve`) and the points' terms
   of the two sums of Eqn 10 — is one small SX function per pruning pattern
-  (:meth:`RadauStepper.kink_pattern`), ``map``-ped over its run of points: a C loop. Each
+  (:meth:`RadauStepper.kink_pattern`), ``map``-ped over its run of points: a C loop
+  (:data:`POINTS_PER_CALL` points per call for Newton and the plain step). Each
   returns its own forward derivatives, along the stage lengths (Newton) or along every
   direction of the sensitivity step, in the same call: CasADi's AD through a call would
   map the one-direction derivative over repeated inputs, once per direction;
@@ -33,9 +34,9 @@ l̃_CE takes three more sums over the points: :meth:`LoopStepper._end_rate_from_
 the plain step (:meth:`LoopStepper.step`: every model output, whose energetics take two
 more sums, the detachment fluxes of Eqn 11; or the force outputs) are laid out this way,
 and so is the refinement of a step that needs more Newton iterations
-(:attr:`LoopStepper._newton_more`). The plain step's unrolled code (1.4 MB) outgrows a
-1-MB L2 cache; in loops it ran 20–35 % faster on such a machine (docs/numerics.md, "The
-plain step in loops").
+(:attr:`LoopStepper._newton_more`). The plain step's unrolled code outgrows a 1-MB L2
+cache; in loops (with four points per call, two Newton iterations and -O3) it ran 2.0–2.3×
+faster on such a machine (docs/numerics.md, "The plain step in loops").
 """
 from __future__ import annotations
 

@@ -56,7 +56,7 @@ MAX_PASSES = 8
 #: the fast stepper's fixed Newton and chord iterations per step (docs/numerics.md): the
 #: few steps still above NEWTON_TOL after two Newton iterations (74 of the benchmark
 #: trial's 2000) take the refinement branch, which costs less than a chord iteration on
-#: every step (2026-12-20, the steps in loops: plain runs 25–30 % faster, sensitivities
+#: every step (2026-12-20, the steps in loops: plain runs 20–30 % faster, sensitivities
 #: as fast). Plain and sensitivity steps iterate alike, so their forces agree to rounding
 NEWTON_ITERATIONS, CHORD_ITERATIONS = 2, 0
 MAX_SUBSTEPS = 512
