@@ -56,9 +56,9 @@ _N_SHARED = 13
 #: Z, c, k, q·f_isom. dt comes from the input U (no derivative); the parameters' seeds are
 #: known when the step is built (rows of :meth:`LoopStepper._dp`)
 _N_VARYING = 6
-#: points per call of the plain and Newton point functions: a map copies the shared
-#: inputs for every call and calls the function once per call (docs/numerics.md, "The
-#: plain step in loops"); the sensitivity maps take one point per call
+#: points per call of the point functions: a map copies the shared inputs (and the
+#: sensitivity step's seeds) for every call and calls the function once per call
+#: (docs/numerics.md, "The plain step in loops")
 POINTS_PER_CALL = 4
 #: the parameters among the shared inputs
 _SHARED_PARAMS = ("f1", "g1", "g2", "g3", "sigma", "l_ce_opt")
@@ -168,8 +168,9 @@ class LoopStepper(RadauStepper):
         return Dp
 
     def _point_maps(self, kind: str,
-                    theta: tuple[str, ...] = ()) -> list[tuple[int, int, ca.Function]]:
-        """Per run: the point function mapped over the run's points, or none:
+                    theta: tuple[str, ...] = ()) -> list[tuple[int, int, int, ca.Function]]:
+        """Per run: the point function mapped over the run's points, K at a time
+        (:data:`POINTS_PER_CALL`, a run's remainder in one call), as (first, end, K, map):
 
         * ``"chord"``: (off, n0, shared) → the sum terms (Newton's chord iteration);
         * ``"post"``: (off, n0, shared[, x_split]) → N2 and the sum terms of the plain
@@ -177,14 +178,14 @@ class LoopStepper(RadauStepper):
           too; over several samples, those of the end rate;
         * ``"newton"``: (off, n0, shared, dqf [2]) → the sum terms and their derivatives
           along the two stage lengths; Z_i moves Z_i and q·f_isom(Z_i) (by dqf_i) only;
-        * ``"sens"``: (off, n0, shared, dn0 [1 × nθ], dvar [6 × (2 + nθ)]) → N2, the sum
+        * ``"sens"``: (off, n0, shared, dn0 [nθ × K], dvar [6 × (2 + nθ)]) → N2, the sum
           terms (with those of the end rate for steps over several samples: 7 rows),
-          dN2 [1 × (2 + nθ)] and the terms' derivatives [4 or 7 × (2 + nθ)], in the 2
+          dN2ᵀ [(2 + nθ) × K] and the terms' derivatives [4 or 7 × (2 + nθ)], in the 2
           directions along Z (dn0 zero) and the nθ along [S; dp/dθ]. dvar: the derivatives
           of the shared Z, c, k, q·f_isom; those of the parameters are constants of θ.
 
         A map passes each call its own copy of the shared inputs and seeds (it repeats
-        them, point by point), so the seeds known when the step is built are not passed.
+        them, call by call), so the seeds known when the step is built are not passed.
         The sum terms and their derivatives are summed over the run by the map itself."""
         nth = len(theta)
         rows = [self.model.param_names.index(name) for name in _SHARED_PARAMS]
@@ -192,7 +193,7 @@ class LoopStepper(RadauStepper):
         if key not in self.__dict__:
             out, ones = [], {}
             all_out = kind == "post" and self.outputs == "all"
-            block = 1 if kind == "sens" else POINTS_PER_CALL
+            block = POINTS_PER_CALL
             for a, b, pat, K in self._blocks(self._runs_split if all_out else self._runs, block):
                 if (pat, K) in ones:
                     one, reduced_in, reduced_out = ones[pat, K]
@@ -219,13 +220,16 @@ class LoopStepper(RadauStepper):
                     reduced_in, reduced_out = [2, 3], [0, 1]
                 else:
                     D = 2 + nth
-                    dn0, dvar = ca.SX.sym("dn0", 1, nth), ca.SX.sym("dvar", _N_VARYING, D)
-                    seed = ca.vertcat(ca.horzcat(ca.SX.zeros(1, 2), dn0), dvar, ca.SX.zeros(1, D),
+                    # dn0: the K points' seeds, a point's nθ in a column (SnT's layout)
+                    dn0, dvar = ca.SX.sym("dn0", nth, K), ca.SX.sym("dvar", _N_VARYING, D)
+                    seed = ca.vertcat(ca.horzcat(ca.SX.zeros(K, 2), dn0.T), dvar,
+                                      ca.SX.zeros(1, D),
                                       ca.horzcat(ca.SX.zeros(len(_SHARED_PARAMS), 2),
                                                  ca.SX(self._dp(theta)[rows, :])))
                     v = ca.vertcat(n0, sh)
+                    # dN2 transposed (D × K): a point's directions in a column, dN2ᵀ's layout
                     one = ca.Function(name, [off, n0, sh, dn0, dvar],
-                                      [N2, terms, ca.jtimes(N2, v, seed),
+                                      [N2, terms, ca.jtimes(N2, v, seed).T,
                                        ca.jtimes(terms, v, seed)], {"cse": True})
                     reduced_in, reduced_out = [2, 4], [1, 3]
                 ones[pat, K] = one, reduced_in, reduced_out
@@ -286,19 +290,16 @@ class LoopStepper(RadauStepper):
         SnT (nθ × N, one column per point) and ``dvar`` (6 × (2 + nθ): the derivatives
         of the shared Z, c, k, q·f_isom); dN2ᵀ is (2 + nθ) × N, one column per point, as
         the maps write it (MX)."""
-        dxi, offs = self.model.grid.dxi, self.model.grid.offsets
-        nth = SnT.shape[0]
-        D = 2 + nth
         N2, S4, dN2T, dS4 = [], 0, [], 0
-        for a, b, _, fun in self._point_maps("sens", theta):       # one point per call
-            m = b - a
-            off = ca.DM(offs[a:b]).T
-            # columns a:b of SnT are contiguous: the points' seeds one after the other
-            n2, s4, dn2, ds4 = fun(off, n[a:b].T, sh, ca.reshape(SnT[:, a:b], 1, nth * m), dvar)
-            N2.append(n2)
-            dN2T.append(ca.reshape(dn2, D, m))
+        for a, b, K, fun in self._point_maps("sens", theta):
+            # columns a:b of SnT are contiguous: the points' seeds one after the other, K
+            # points (columns) per call
+            n2, s4, dn2, ds4 = fun(*self._map_args(a, b, K, n), sh, SnT[:, a:b], dvar)
+            N2.append(ca.reshape(n2, b - a, 1))
+            dN2T.append(dn2)
             S4, dS4 = S4 + s4, dS4 + ds4
-        return dxi * S4, ca.horzcat(*N2).T, dxi * dS4, ca.horzcat(*dN2T)
+        dxi = self.model.grid.dxi
+        return dxi * S4, ca.vertcat(*N2), dxi * dS4, ca.horzcat(*dN2T)
 
     # -- the scalar parts (SX functions) -------------------------------------------------
     @staticmethod
