@@ -193,8 +193,8 @@ class LoopStepper(RadauStepper):
         if key not in self.__dict__:
             out, ones = [], {}
             all_out = kind == "post" and self.outputs == "all"
-            block = POINTS_PER_CALL
-            for a, b, pat, K in self._blocks(self._runs_split if all_out else self._runs, block):
+            runs = self._runs_split if all_out else self._runs
+            for a, b, pat, K in self._blocks(runs, POINTS_PER_CALL):
                 if (pat, K) in ones:
                     one, reduced_in, reduced_out = ones[pat, K]
                     out.append((a, b, K, one.map(f"{one.name()}_map{a}", "serial", (b - a) // K,
