@@ -105,8 +105,8 @@ def collocation_solve(n0, alpha, beta, dt):
     m22 = 1 + dt * a22 * beta[1]
     r1 = n0 + dt * (a11 * alpha[0] + a12 * alpha[1])
     r2 = n0 + dt * (a21 * alpha[0] + a22 * alpha[1])
-    inv_det = 1.0 / (m11 * m22 - m12 * m21)        # one division (several multiplications)
-    return (r1 * m22 - m12 * r2) * inv_det, (m11 * r2 - m21 * r1) * inv_det
+    det = m11 * m22 - m12 * m21
+    return (r1 * m22 - m12 * r2) / det, (m11 * r2 - m21 * r1) / det
 
 
 class RadauStepper:

@@ -119,13 +119,11 @@ class LoopStepper(RadauStepper):
         Z, c, k, qf, dt = sh[0:2], sh[2], sh[3], sh[4:6], sh[6]
         f1, g1, g2, g3, sig, lopt = (sh[i] for i in range(7, 13))
 
-        inv_sig = 1.0 / sig              # once per point: a division costs several products
-
         def rates_iso(x):
             nrm = [None] * 4
             for kink, (iP, ip), kind in zip((0.0, 1.0), ((0, 2), (1, 3)), pat[:2]):
                 if kind == "erf":
-                    u = (x - kink) * inv_sig
+                    u = (x - kink) / sig
                     nrm[iP], nrm[ip] = Phi(u), phi(u)
                 else:
                     nrm[iP], nrm[ip] = float(kind), 0.0
@@ -154,7 +152,7 @@ class LoopStepper(RadauStepper):
         inputs = [off, n0, sh]
         if len(pat) == 3:
             x_split = ca.SX.sym("x_split")
-            w = Phi((xs[1] - x_split) * inv_sig) if pat[2] == "erf" else float(pat[2])
+            w = Phi((xs[1] - x_split) / sig) if pat[2] == "erf" else float(pat[2])
             terms += [gs[1] * N2, w * gs[1] * N2]
             inputs.append(x_split)
         return inputs, N2, ca.vertcat(*[ca.sum1(ca.SX(t)) for t in terms])
