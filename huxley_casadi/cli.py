@@ -1,21 +1,25 @@
 """The ``huxley-casadi`` console script.
 
 Each subcommand lives in its own module ``huxley_casadi.commands.<name>`` exposing
-``register(subparsers)`` (adds its parser, with ``--help`` text stating units and defaults,
-and sets ``func``) and the function it sets. Exit codes: 0 ok, 1 user error (one-line
-message), 2 solver failure (with its status).
+``register(subparsers)`` (adds its parser, with ``--help`` text stating units and
+defaults, and sets ``func``). The options follow one convention and the exit codes are
+those of :mod:`huxley_casadi.errors` (0 ok, 1 bad input, 2 usage, 3 solver failure, 130
+interrupted); :mod:`huxley_casadi.commands.common` says both.
 """
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 
-from .errors import SolverFailure, UserError
+from ._version import __version__
+from .commands import (check, crossval, energetics, export, identify, import_csv, lab, plot,
+                       simulate, study)
+from .commands.common import run_command
+from .errors import EXIT_CODES_HELP, EXIT_USER_ERROR
 
-#: subcommand → module under huxley_casadi.commands
-COMMANDS = ("simulate", "check", "import_csv", "plot", "lab", "identify", "crossval",
-            "energetics", "study", "export")
+#: the subcommands' modules, in the order of ``--help``
+COMMANDS = (simulate, check, import_csv, plot, lab, identify, crossval, energetics, study,
+            export)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,18 +27,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="huxley-casadi",
         description="Huxley-type cross-bridge MTC model: simulate, check and import data, "
                     "identify parameters, energetics, export. SI units throughout unless an "
-                    "option says otherwise.")
-    from . import __version__
+                    "option says otherwise.", epilog=EXIT_CODES_HELP)
     parser.add_argument("--version", action="version", version=f"huxley_casadi {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        try:
-            mod = importlib.import_module(f".commands.{name}", __package__)
-        except ModuleNotFoundError as e:
-            if e.name == f"{__package__}.commands.{name}":
-                continue          # not (yet) part of this installation
-            raise
+    for mod in COMMANDS:
         mod.register(sub)
+    for p in sub.choices.values():
+        p.epilog = EXIT_CODES_HELP
     return parser
 
 
@@ -43,21 +42,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
-        return 1
-    try:
-        rc = args.func(args)
-    except UserError as e:
-        msg = str(e)
-        msg = msg[len("error: "):] if msg.startswith("error: ") else msg
-        print(f"huxley-casadi {args.command}: error: {msg}", file=sys.stderr)
-        return 1
-    except SolverFailure as e:
-        print(f"huxley-casadi {args.command}: solver failure: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"huxley-casadi {args.command}: interrupted", file=sys.stderr)
-        return 130
-    return int(rc or 0)
+        return EXIT_USER_ERROR
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    return run_command(args.func, args, f"huxley-casadi {args.command}")
 
 
 if __name__ == "__main__":  # pragma: no cover

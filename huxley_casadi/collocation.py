@@ -1,4 +1,4 @@
-"""Radau IIA collocation of the DAE on a moving bond-length window (MODEL.md §5–6).
+"""Radau IIA collocation of the DAE on a moving bond-length window (docs/model.md §5–6).
 
 One step of the 2-stage Radau IIA method (order 3, stiffly accurate, L-stable — the
 detachment rates reach 1e5 s⁻¹) over an interval of the integration grid, as one CasADi
@@ -15,7 +15,7 @@ Structure used, and why it is fast:
 * The grid is a fixed-size window of material points. At the start of each step it is
   re-anchored by a whole number of cells (at most ``max_shift``) to follow the CE: point j
   takes the value of point j − m, entering points carry n = 0. The shift only relabels
-  material points (exact, MODEL.md §5); that the window's edges carry n ≈ 0 is checked
+  material points (exact, docs/model.md §5); that the window's edges carry n ≈ 0 is checked
   along every simulation (output ``n_edge``).
 
 Two Newton variants give the same step:
@@ -43,8 +43,13 @@ Two Newton variants give the same step:
 
 The fast steps, plain and with sensitivities, are by default those of
 :class:`~huxley_casadi.collocation_loop.LoopStepper`: the same step with the per-point
-work in loops, whose compiled code does not grow with the window
-(``simulation.STEP_LAYOUT``; docs/numerics.md).
+work in loops, whose compiled code does not grow with the window (the ``layout``
+argument of ``simulation.Simulator``; docs/numerics.md).
+
+The module is longer than most (nearly all of it one class, :class:`RadauStepper`): the
+pieces of the step — pruning, stages, Newton, refinement, post-step, sensitivities —
+share the stepper's state and its cached SX pieces, and split apart they would pass it
+all around.
 """
 from __future__ import annotations
 
@@ -125,7 +130,7 @@ class RadauStepper:
     band : unrolled variant: largest distance [h] of the window from its anchor position
         for which the pruned normals are exact; beyond it the step reports ``lag > band``.
     sigma, x_split : unrolled variant: the values of σ and x_split the pruning is built
-        for (they are fixed in MODEL.md §9); other values use the robust variant.
+        for (they are fixed in docs/model.md §9); other values use the robust variant.
     outputs : "all" (every model output) or "force" (force, residual, n_edge — cheaper, for
         fitting).
     samples : force outputs only: a step spans up to this many sampling intervals; the
@@ -363,7 +368,7 @@ class RadauStepper:
         l̃_CE there is the cubic Hermite interpolant of the step's ends: l̃_CE and its rate
         at the start (carried from the previous step) and at the end (:meth:`_end_rate`).
         l̃_CE at the ends is the method's superconvergent value; the quadratic through it
-        and the stage values (Radau IIA's own continuous extension, stage order 2) was
+        and the stage values (Radau IIA's own continuous extension, stage order 2) is
         about twice as far off in the force at the inner samples (docs/numerics.md). l_MTC
         there is an input (the spline's value). The force balance holds at the step's
         ends, not at these samples: a multi-sample step is for fitting, where the force is

@@ -7,7 +7,7 @@ instruction once it outgrows the cache. :class:`LoopStepper` computes the same s
 (forces, every output, states and sensitivities within rounding: tests) with code that
 does not grow with the window:
 
-* the per-point part of the stages — Eqn 9, the smoothed rates (MODEL.md §5), the 2 × 2
+* the per-point part of the stages — Eqn 9, the smoothed rates (docs/model.md §5), the 2 × 2
   Radau IIA system of Eqn 7 (:func:`collocation.collocation_solve`) and the points' terms
   of the two sums of Eqn 10 — is one small SX function per pruning pattern
   (:meth:`RadauStepper.kink_pattern`), ``map``-ped over its run of points: a C loop
@@ -35,8 +35,12 @@ the plain step (:meth:`LoopStepper.step`: every model output, whose energetics t
 more sums, the detachment fluxes of Eqn 11; or the force outputs) are laid out this way,
 and so is the refinement of a step that needs more Newton iterations
 (:attr:`LoopStepper._newton_more`). The plain step's unrolled code outgrows a 1-MB L2
-cache; in loops (with four points per call, two Newton iterations and -O3) it ran 2.0–2.3×
+cache; in loops (with four points per call, two Newton iterations and -O3) it runs 2.0–2.3×
 faster on such a machine (docs/numerics.md, "The plain step in loops").
+
+The module is longer than most (one class, :class:`LoopStepper`): its point functions,
+maps, chain and branches are pieces of one stepper that share its state (the model, the
+pruning runs, the seeds fixed at build time).
 """
 from __future__ import annotations
 

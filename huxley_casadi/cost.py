@@ -1,4 +1,4 @@
-"""The fitting cost: RMSE_rel of MODEL.md Eqn 14, and the same as a residual vector.
+"""The fitting cost: RMSE_rel of docs/model.md Eqn 14, and the same as a residual vector.
 
     RMSE_rel = (100 / F_max) · sqrt( (1/N) Σ_i (1/T_i) ∫₀^{T_i} (F_model,i − F_meas,i)² dt )   (14)
 
@@ -12,7 +12,7 @@ the cost is ``‖r‖² = RMSE_rel²`` exactly, so ``½‖r‖²`` is a least-sq
 gradient ``Jᵀr`` and Gauss–Newton Hessian ``JᵀJ`` (``J = ∂r/∂θ``) for any solver. Every trial
 weighs the same whatever its duration or sampling rate (the ``1/T_i`` of Eqn 14).
 
-``F_max`` here is a fixed normalisation: in the dynamic fit (MODEL.md §8 step 2) it is the
+``F_max`` here is a fixed normalisation: in the dynamic fit (docs/model.md §8 step 2) it is the
 animal's static estimate, which the dynamic parameters do not change.
 """
 from __future__ import annotations
@@ -49,7 +49,7 @@ def trial_mse(t, f_model, f_meas) -> float:
 
 
 def rmse_rel(times: Sequence, models: Sequence, measured: Sequence, F_max: float) -> float:
-    """RMSE_rel over N trials in % of ``F_max`` (MODEL.md Eqn 14).
+    """RMSE_rel over N trials in % of ``F_max`` (docs/model.md Eqn 14).
 
     Parameters
     ----------
@@ -138,7 +138,7 @@ class Eqn14Residual(_StackedResidual):
 
 
 class WindowResidual(_StackedResidual):
-    """Mean forces over time windows (the static force–length data, MODEL.md §8 step 1).
+    """Mean forces over time windows (the static force–length data, docs/model.md §8 step 1).
 
     For the force–length trials the data are one passive force (the mean before the
     first pulse) and one active force (the mean over the end of the tetanus) per trial.

@@ -1,4 +1,4 @@
-"""The bond-length grid of material points (MODEL.md §5, Eqn 9).
+"""The bond-length grid of material points (docs/model.md §5, Eqn 9).
 
 Material point ``j`` has bond length
 
@@ -20,12 +20,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Bridges live roughly on x ∈ [-0.5, 3] for the velocities of the experiments (MODEL.md §5),
+#: Bridges live roughly on x ∈ [-0.5, 3] for the velocities of the experiments (docs/model.md §5),
 #: but slow detachment beyond x = 1 (animal 5: g3 = 130 s⁻¹) carries them past 3.5 when
 #: lengthening: x_hi = 3.5 gave 1.1e-2 F_max error, 4.5 gave 9.7e-4, 5.5 gives 5.5e-5
 #: (sin 0.5 mm 3 Hz ecc). Below x_lo the collocation keeps leaving bridges exactly (its
 #: reservoir), so x_lo only needs to lie below the kink at 0 (−8.5σ). Measured in
-#: scripts/grid_convergence.py (docs/grid_convergence.md).
+#: scripts/grid_convergence.py (docs/numerics.md, grid convergence).
 DEFAULT_DXI = 0.05
 DEFAULT_X_LO = -1.0
 DEFAULT_X_HI = 5.5

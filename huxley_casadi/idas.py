@@ -1,6 +1,6 @@
-"""The DAE for CasADi's IDAS integrator, on a fixed grid covering a trial (MODEL.md §6).
+"""The DAE for CasADi's IDAS integrator, on a fixed grid covering a trial (docs/model.md §6).
 
-IDAS gets the model as it stands in MODEL.md: differential ``x = [n, γ]``, algebraic
+IDAS gets the model as it stands in docs/model.md: differential ``x = [n, γ]``, algebraic
 ``z = l̃_CE``. The inputs change per interval of the integration grid (piecewise constant
 ``u = (stim, xb, t_k, a0…a3)``, l_MTC(t) = Σ a_i (t − t_k)^i): CasADi (≥ 3.6) stops at every
 grid point, so stimulus edges — grid points — are never stepped over. The grid of material
@@ -33,7 +33,7 @@ DEFAULT_OPTIONS = {
     "reltol": 1e-7,
     "linear_solver": "csparse",   # the Jacobian is an arrowhead: sparse LU, not dense QR
     "max_num_steps": 200000,
-    "calc_ic": False,             # consistent initial values are computed by us (#3481)
+    "calc_ic": False,             # the simulator passes consistent initial values (the rest state)
     "max_order": 5,
     # IDAS's default Newton test (0.33) leaves force-balance residuals ~1e-7 F_max; 0.01
     # brings them below 1e-9 F_max for ~10 % more residual evaluations (measured)

@@ -4,16 +4,17 @@ CasADi's own ``jit`` option recompiles in every process; a collocation step take
 few seconds and its sensitivity step tens of seconds, so we generate the C code once,
 compile it (flags by the code's size: :func:`flags_for`) into a cache directory keyed by a
 hash of the code and the flags, and load it
-with ``casadi.external``. Compilation holds a lock per key and writes to a temporary name
-that it renames (atomic), so parallel processes share the cache and compile once.
+with ``casadi.external``. Compilation holds a lock per key (a :mod:`filelock` lock file,
+on every platform) and writes to a temporary name that it renames (atomic), so parallel
+processes share the cache and compile once.
 
-The cache directory is ``$HUXLEY_CASADI_CACHE`` or ``~/.cache/huxley_casadi``. Without a
-C compiler the function is returned as it is (CasADi's virtual machine: correct, slower)
-and a warning says so once.
+The cache directory is ``$HUXLEY_CASADI_CACHE`` when it is set, else the user cache
+directory of the platform (``platformdirs.user_cache_dir("huxley_casadi")``: on Linux
+``~/.cache/huxley_casadi``). Without a C compiler the function is returned as it is
+(CasADi's virtual machine: correct, about 5× slower) and one warning per process says so.
 """
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import os
 import shutil
@@ -27,15 +28,17 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import casadi as ca
+import platformdirs
+from filelock import FileLock
 
 #: -O1 compiles these long straight-line functions several times faster than -O2/-O3 and
 #: runs within a few percent of them (measured: scripts/benchmark_simulation.py).
 DEFAULT_FLAGS = ("-O1", "-fPIC", "-shared")
 #: generated C up to this size compiles with :data:`SMALL_CODE_FLAGS` instead: the steps
 #: in loops are 0.3–0.5 MB of C, which gcc -O3 compiles in 4.0 and 6.6 s (-O1: 2.5 and
-#: 4.3 s), and the plain step ran 7–9 % faster (2026-12-20, measured side by side twice;
-#: -O2 no faster than -O1). The unrolled steps are megabytes of straight-line code (the
-#: default grid's plain step 1.9 MB)
+#: 4.3 s), and the plain step runs 7–9 % faster (measured side by side twice; -O2 is no
+#: faster than -O1). The unrolled steps are megabytes of straight-line code (the default
+#: grid's plain step 1.9 MB)
 SMALL_CODE_BYTES = 1_000_000
 SMALL_CODE_FLAGS = ("-O3", "-fPIC", "-shared")
 
@@ -48,29 +51,52 @@ def flags_for(code: str, flags=None) -> tuple[str, ...]:
     return SMALL_CODE_FLAGS if len(code) <= SMALL_CODE_BYTES else DEFAULT_FLAGS
 
 
+#: whether this process has warned that there is no C compiler (it warns once)
 _warned = False
+_warned_lock = threading.Lock()
 
 
 def cache_dir() -> Path:
-    d = Path(os.environ.get("HUXLEY_CASADI_CACHE", Path.home() / ".cache" / "huxley_casadi"))
+    """The cache directory (created): ``$HUXLEY_CASADI_CACHE`` if set, else the
+    platform's user cache directory for huxley_casadi."""
+    d = Path(os.environ.get("HUXLEY_CASADI_CACHE")
+             or platformdirs.user_cache_dir("huxley_casadi"))
     d.mkdir(parents=True, exist_ok=True)
     return d
 
 
 def compiler() -> str | None:
-    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    """The C compiler: ``$CC`` if set, else ``gcc`` or ``cc``, as found on the PATH (None:
+    none that can be run)."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+def _usable_compiler() -> str | None:
+    """The compiler to use, None for CasADi's virtual machine (``$HUXLEY_CASADI_NO_JIT``
+    set, or no compiler: then a warning, the first time in this process)."""
+    global _warned
+    if os.environ.get("HUXLEY_CASADI_NO_JIT"):
+        return None
+    cc = compiler()
+    if cc is None:
+        with _warned_lock:
+            if not _warned:
+                _warned = True
+                warnings.warn("no C compiler found ($CC, gcc or cc): CasADi functions run in "
+                              "its virtual machine (correct, about 5× slower)",
+                              RuntimeWarning, stacklevel=3)
+    return cc
 
 
 def compiled(fun: ca.Function, flags=None) -> ca.Function:
     """``fun`` as a compiled external Function (same name, inputs and outputs); ``flags``
-    the compiler's, by default chosen by the code's size (:func:`flags_for`)."""
-    global _warned
-    cc = compiler()
-    if cc is None or os.environ.get("HUXLEY_CASADI_NO_JIT"):
-        if not _warned and cc is None:
-            warnings.warn("no C compiler found: CasADi functions run in the virtual machine "
-                          "(slower)", RuntimeWarning, stacklevel=2)
-            _warned = True
+    the compiler's, by default chosen by the code's size (:func:`flags_for`). Without a
+    compiler, ``fun`` itself (see :func:`_usable_compiler`)."""
+    cc = _usable_compiler()
+    if cc is None:
         return fun
     job = _Job(fun, flags)
     job.ensure(cc)
@@ -95,10 +121,11 @@ def compile_many(recipes, flags=None, jobs: int | None = None,
     on; :func:`source_hash` covers this package's code. The library itself is still found
     by the hash of its generated code, so a stale record costs a compile, never a wrong
     function. Each function is built while the previous ones compile. ``progress(message)``
-    is told of each compile, and of the time they took. Returns the names of the functions compiled here (not those
-    found in the cache or compiled meanwhile by another process)."""
-    cc = compiler()
-    if cc is None or os.environ.get("HUXLEY_CASADI_NO_JIT"):
+    is told of each compile, and of the time they took. Returns the names of the functions
+    compiled here (not those found in the cache or compiled meanwhile by another process);
+    none without a compiler."""
+    cc = _usable_compiler()
+    if cc is None:
         return []
     rec_dir = cache_dir() / "recipes"
     rec_dir.mkdir(exist_ok=True)
@@ -228,8 +255,7 @@ class _Job:
         if self.so.exists():
             return False
         # one compiler per key: parallel processes (multi-start workers) wait for it
-        with open(self.so.with_suffix(".lock"), "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        with FileLock(str(self.so.with_suffix(".lock"))):
             if self.so.exists():
                 return False
             _compile(cc, self.flags, self.code, self.name, self.key, self.so)

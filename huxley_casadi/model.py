@@ -1,4 +1,4 @@
-"""The Huxley MTC model as symbolic CasADi functions (MODEL.md §1–7).
+"""The Huxley MTC model as symbolic CasADi functions (docs/model.md §1–7).
 
 :class:`HuxleyModel` holds, for one :class:`~huxley_casadi.grid.BondGrid` size, the SX
 expressions of the DAE
@@ -21,15 +21,13 @@ import numpy as np
 
 from . import elements, rates
 from .grid import BondGrid
+from ._version import MODEL_REVISION as _MODEL_REVISION
 from .parameters import Parameters
 
 PARAM_NAMES = Parameters.NAMES
 
-#: revision of the discretised model, recorded in every result's provenance and in the
-#: checkpoint keys (a fit checkpointed under another revision is not reused).
-#: 1: M₀ of Eqn 10 summed once on the phase-0 lattice; 2 (2026-12-16): M₀ summed at the
-#: material points' current bond lengths (:func:`isometric_moment`).
-MODEL_REVISION = 2
+#: revision of the discretised model (defined in ``_version``: see there)
+MODEL_REVISION = _MODEL_REVISION
 
 
 def param_symbols(p: ca.SX) -> dict[str, ca.SX]:
@@ -40,7 +38,7 @@ def param_symbols(p: ca.SX) -> dict[str, ca.SX]:
 def isometric_moment(f, g, x, dxi: float):
     """M₀ = Δξ Σ_j n_iso(x_j) x_j, n_iso = f/(f+g), at the points' current bond lengths.
 
-    MODEL.md Eqn 10: M₀ is the force sum of the steady isometric distribution "computed
+    docs/model.md Eqn 10: M₀ is the force sum of the steady isometric distribution "computed
     with the same quadrature", so it is summed over the same material points as the force,
     where they are now. Why not once on a fixed lattice: the points drift to any sub-cell
     phase φ as the CE moves, and n_iso rises over σ/2.5 ≈ 0.02 h just above x = 0, below
@@ -120,7 +118,7 @@ class HuxleyModel:
         return self.P["F_max"] * (nx + moment) / M0
 
     def force_balance(self, n, l_ce, l_mtc, x, moment=0.0, fg=None, f_ce=None):
-        """The algebraic equation of the DAE, scaled by F_max (MODEL.md §6, Eqn 2):
+        """The algebraic equation of the DAE, scaled by F_max (docs/model.md §6, Eqn 2):
 
             0 = [F_SEE(l_MTC − l_CE) − F_PEE(l_CE) − F_CE(n, l_CE) − F_reg(l_CE)] / F_max
         """
@@ -181,7 +179,7 @@ class HuxleyModel:
 
     def outputs_from(self, n, gamma, l_ce, l_mtc, x, fg=None, w=None, moment=0.0,
                      flux_below=0.0) -> dict:
-        """Every reported quantity at one instant (MODEL.md §6–7), from the state.
+        """Every reported quantity at one instant (docs/model.md §6–7), from the state.
 
         ``fg``, ``w``: rates (f, g) and split weights at ``x``, when already computed;
         ``moment``, ``flux_below``: force moment and detachment flux of bridges kept
@@ -251,14 +249,14 @@ class HuxleyModel:
 
 
 def rest_state(params: Parameters, l_mtc0: float) -> tuple[float, float]:
-    """Consistent initial l̃_CE of the bundle at rest (MODEL.md §6), by a rootfinder.
+    """Consistent initial l̃_CE of the bundle at rest (docs/model.md §6), by a rootfinder.
 
     With n = 0 the balance is F_SEE(l_MTC − l_CE) = F_PEE(l_CE) + F_reg(l_CE). Its left
     side falls and its right side rises strictly with l_CE, so the root is unique; it is
     bracketed and found with scipy's brentq (no reliance on IDAS calc_ic, CasADi #3481).
     Returns (l̃_CE, γ_rest).
     """
-    from scipy.optimize import brentq
+    from scipy.optimize import brentq      # (lazily: SciPy is slow to import)
 
     P = params
 

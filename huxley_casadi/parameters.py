@@ -1,18 +1,26 @@
-"""The parameter set of the Huxley MTC model (MODEL.md §9 code names, SI units).
+"""The parameter set of the Huxley MTC model (docs/model.md §9 code names, SI units).
 
 A :class:`Parameters` is immutable; :meth:`Parameters.replace` returns a modified copy.
 The symbolic model takes every numeric parameter as an input (see
 :data:`Parameters.NAMES` for the order of :meth:`Parameters.to_vector`), so a built model
 is re-solved with new values without being rebuilt.
+
+The energetic costs ``c1, c2, c3`` are None until they are known (an identification fits
+the mechanics only; :func:`huxley_casadi.fit_energetics` fits the costs). They scale the
+metabolic outputs alone (Eqns 11–12), so an unknown cost enters the model as 0 and the
+metabolic power outputs of such a simulation leave out its term.
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+
+from .parameter_sets import lemaire2025
 
 # name: (display name with unit, unit, kind of check)
 #   kind: "pos" > 0, "nonneg" >= 0, "frac" in (0, 1), "any" finite
@@ -44,34 +52,36 @@ _META: dict[str, tuple[str, str, str]] = {
     "c3": ("Activation cost c3 [W kg⁻¹]", "W/kg", "nonneg"),
 }
 
-#: The six parameters of the dynamic fit (MODEL.md §8 step 2).
+#: The six parameters of the dynamic fit (docs/model.md §8 step 2).
 DYNAMIC = ("f1", "g2", "g3", "tau_act", "tau_deact", "kappa")
-#: The four parameters of the static fit (MODEL.md §8 step 1).
+#: The four parameters of the static fit (docs/model.md §8 step 1).
 STATIC = ("F_max", "l_ce_opt", "l_see_slack", "eps_pee")
-#: The energetic parameters (MODEL.md §7).
+#: The energetic parameters (docs/model.md §7).
 ENERGETIC = ("c1", "c2", "c3")
+#: The SI unit of every parameter, by code name (the one unit table of the project).
+UNITS: dict[str, str] = {name: meta[1] for name, meta in _META.items()}
 
 
 @dataclass(frozen=True)
 class Parameters:
-    """Every parameter of MODEL.md, under its §9 code name, in SI units.
+    """Every parameter of docs/model.md, under its §9 code name, in SI units.
 
-    Defaults: the fixed values of MODEL.md §9; for the animal-specific ones the values of
-    virtual animal 1 (EXPERIMENT.md), so that ``Parameters()`` is a working muscle.
-    ``l_pee_slack`` defaults to ``l_ce_opt`` (MODEL.md §9: 1.0 · l_CE,opt) when left None.
+    Defaults: the fixed values of docs/model.md §9; for the animal-specific ones the values of
+    virtual animal 1 (docs/experiment.md), so that ``Parameters()`` is a working muscle.
+    ``l_pee_slack`` defaults to ``l_ce_opt`` (docs/model.md §9: 1.0 · l_CE,opt) when left None.
     """
 
-    # cross-bridge rates (MODEL.md §5), s⁻¹ for the normalised bond length
+    # cross-bridge rates (docs/model.md §5), s⁻¹ for the normalised bond length
     f1: float = 3.4e2
     g1: float = 100.0
     g2: float = 1.6e4
     g3: float = 5.3e2
-    # activation (MODEL.md §4)
+    # activation (docs/model.md §4)
     tau_act: float = 0.036
     tau_deact: float = 0.079
     kappa: float = 0.26
     n_coop: float = 2.0
-    # morphology (MODEL.md §2, §3)
+    # morphology (docs/model.md §2, §3)
     F_max: float = 24e-3
     l_ce_opt: float = 6.1e-3
     l_see_slack: float = 1.8e-3
@@ -79,19 +89,20 @@ class Parameters:
     l_pee_slack: float | None = None
     eps_pee: float = 0.55
     width: float = 0.56
-    # sarcomere geometry (MODEL.md §5)
+    # sarcomere geometry (docs/model.md §5)
     s_opt: float = 2.6e-6
     h: float = 10e-9
     sigma: float = 0.05
     x_split: float = 0.8
-    # stimulation, regularisation, rest state (MODEL.md §1, §6)
+    # stimulation, regularisation, rest state (docs/model.md §1, §6)
     pulse_width: float = 4e-3
     eps_reg: float = 1e-4
     gamma_rest: float = 1e-4
-    # energetics (MODEL.md §7): c1, c2 in J kg⁻¹ per unit normalised flux, c3 in W kg⁻¹
-    c1: float = 0.0
-    c2: float = 0.0
-    c3: float = 0.0
+    # energetics (docs/model.md §7): c1, c2 in J kg⁻¹ per unit normalised flux, c3 in W kg⁻¹;
+    # None: not known
+    c1: float | None = None
+    c2: float | None = None
+    c3: float | None = None
 
     NAMES: ClassVar[tuple[str, ...]] = tuple(_META)
 
@@ -100,6 +111,8 @@ class Parameters:
             object.__setattr__(self, "l_pee_slack", self.l_ce_opt)
         for name in self.NAMES:
             value = getattr(self, name)
+            if value is None and name in ENERGETIC:
+                continue
             try:
                 v = float(value)
             except (TypeError, ValueError):
@@ -131,8 +144,10 @@ class Parameters:
         return dataclasses.replace(self, **changes)
 
     def to_vector(self) -> np.ndarray:
-        """All numeric values in the order of :data:`NAMES` (the model's ``p`` input)."""
-        return np.array([getattr(self, n) for n in self.NAMES], dtype=float)
+        """All numeric values in the order of :data:`NAMES` (the model's ``p`` input); an
+        unknown energetic cost enters as 0 (see the module docstring)."""
+        return np.array([0.0 if getattr(self, n) is None else getattr(self, n)
+                         for n in self.NAMES], dtype=float)
 
     @classmethod
     def from_vector(cls, values) -> "Parameters":
@@ -141,8 +156,10 @@ class Parameters:
             raise ValueError(f"expected {len(cls.NAMES)} parameter values, got {values.size}")
         return cls(**dict(zip(cls.NAMES, values)))
 
-    def to_dict(self) -> dict[str, float]:
-        return {n: getattr(self, n) for n in self.NAMES}
+    def to_dict(self, known_only: bool = False) -> dict[str, float | None]:
+        """Every parameter by code name (None: an unknown cost; ``known_only``: left out)."""
+        d = {n: getattr(self, n) for n in self.NAMES}
+        return {n: v for n, v in d.items() if v is not None} if known_only else d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Parameters":
@@ -150,6 +167,26 @@ class Parameters:
         if unknown:
             raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
         return cls(**d)
+
+    @property
+    def costs_known(self) -> bool:
+        """Whether c1, c2 and c3 are all known."""
+        return all(getattr(self, n) is not None for n in ENERGETIC)
+
+    @classmethod
+    def from_result(cls, result, energetics=None) -> "Parameters":
+        """The parameters of a result: an identification result (``animal_K.json``: its
+        ``parameters`` section, else ``static``/``dynamic``), an energetics result
+        (``energetics_K.json``: ``c1, c2, c3``) or a flat mapping of code names, given as a
+        mapping, a path, or an object with ``to_dict()``. ``energetics`` (same kinds)
+        adds the costs of an energetics result to an identification's. Code names that
+        none of them give take the defaults; bad values raise ``ValueError``."""
+        flat = _flat_parameters(result)
+        if energetics is not None:
+            flat.update({k: v for k, v in _flat_parameters(energetics).items() if k in ENERGETIC})
+        if not flat:
+            raise ValueError("no parameter code names found")
+        return cls(**flat)
 
     @staticmethod
     def display_name(name: str) -> str:
@@ -178,8 +215,36 @@ class Parameters:
     # -- the virtual animals -----------------------------------------------------------
     @classmethod
     def virtual_animal(cls, k: int) -> "Parameters":
-        """Virtual animal ``k`` (1…9) of EXPERIMENT.md: static table, Table 3, energetics."""
-        from .parameter_sets import lemaire2025
-
+        """Virtual animal ``k`` (1…9) of docs/experiment.md: static table, Table 3, energetics."""
         return cls(**lemaire2025.virtual_animal(k))
 
+
+
+def _as_mapping(source) -> dict:
+    """A result as a mapping: a mapping itself, an object's ``to_dict()``, or a JSON file."""
+    if isinstance(source, dict):
+        return source
+    if hasattr(source, "to_dict"):
+        return source.to_dict()
+    try:
+        with open(source) as f:
+            d = json.load(f)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{source}: cannot read parameters: {e}") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: not a JSON object of parameters")
+    return d
+
+
+def _flat_parameters(source) -> dict:
+    """The known code names → values of a result (see :meth:`Parameters.from_result`):
+    its sections ``static``, ``dynamic``, ``energetics``, ``parameters`` in this order,
+    then its top-level code names (an energetics result's fitted costs)."""
+    d = _as_mapping(source)
+    names = set(Parameters.NAMES)
+    flat = {}
+    for sec in (d.get(k) for k in ("static", "dynamic", "energetics", "parameters")):
+        if isinstance(sec, dict):
+            flat.update({k: v for k, v in sec.items() if k in names and v is not None})
+    flat.update({k: v for k, v in d.items() if k in names and v is not None})
+    return flat

@@ -1,13 +1,13 @@
 """Work in local worker processes that stops when the caller stops.
 
-Starts (:func:`huxley_casadi.identification.fit`) and animals (:mod:`huxley_casadi.study`)
+Starts (:func:`huxley_casadi.estimation.fit`) and animals (:mod:`huxley_casadi.workflows.study`)
 run in separate processes, not threads around IPOPT (MUMPS is not thread-safe, Ipopt issue
 #733), with the ``spawn`` context (a forked CasADi/IPOPT process is not safe either).
 
 Why not ``with ProcessPoolExecutor(...)`` alone: on Ctrl-C its exit waits for every task
 already handed to a worker — the pool queues one task beyond its workers, and a worker
-whose task returned on the interrupt takes the next one. A study interrupted at 23:21 on
-2026-12-17 started animal 7's identification after the Ctrl-C and did not return.
+whose task returned on the interrupt takes the next one, so an interrupted study starts
+the next animal's identification after the Ctrl-C and does not return.
 Here an exception in the caller (Ctrl-C included) cancels the tasks not started and stops
 the workers at once (SIGTERM, then SIGKILL); what a task finished is kept by its own
 checkpoint (written after every finished start).
@@ -52,8 +52,8 @@ def run_in_processes(fn: Callable, tasks: Iterable[Sequence[Any]], workers: int,
 
 def _stop(procs, grace: float = 5.0) -> None:
     """SIGTERM, then SIGKILL what still runs after ``grace`` seconds: a process can
-    ignore SIGTERM — one started where SIGTERM is ignored inherits that (a CI run's
-    test, 2026-12-18: the worker outlived terminate() and a 10-s join)."""
+    ignore SIGTERM — one started where SIGTERM is ignored inherits that (and then
+    outlives terminate() and a join)."""
     for p in procs:
         p.terminate()
     deadline = time.monotonic() + grace

@@ -1,4 +1,4 @@
-"""The experimental protocol of EXPERIMENT.md as :class:`~huxley_casadi.Trial` objects.
+"""The experimental protocol of docs/experiment.md as :class:`~huxley_casadi.Trial` objects.
 
 Per animal (lengths relative to ``l_MTC,opt = l_CE,opt + l_SEE,0 (1 + ε_SEE)``):
 
@@ -13,7 +13,7 @@ All trials are sampled at 2 kHz (``t = k / fs`` exactly) and start with the bund
 rest. The lengths built here are exact; the measurement model (quantisation, noise) is
 applied by :mod:`huxley_casadi.virtual_lab`.
 
-Timing choices (EXPERIMENT.md leaves them open; they are fixed here)
+Timing choices (docs/experiment.md leaves them open; they are fixed here)
 -------------------------------------------------------------------
 * Isometric trials (force–length, force–frequency): ``REST_BEFORE`` = 0.2 s at rest
   before the first pulse (the passive force is read there, and it serves as the noise
@@ -26,7 +26,7 @@ Timing choices (EXPERIMENT.md leaves them open; they are fixed here)
   therefore starts at the length maximum (concentric) or minimum
   (eccentric) with zero velocity, and each cycle's train starts exactly there: pulses at
   ``t_m + c/f + i/rate``, c = 0, 1 and i = 0 … n−1. The trial ends with the second
-  cycle. The *first cycle* of a metabolic trial (MODEL.md §7) is
+  cycle. The *first cycle* of a metabolic trial (docs/model.md §7) is
   ``[t_m, t_m + 1/f]``; ``meta["movement_start"]`` records ``t_m``.
 * Pulses are at 100 Hz (``pulse_rate``) unless a trial says otherwise; a train of
   duration D at rate r has ``round(D r)`` pulses at ``i / r``.
@@ -43,7 +43,7 @@ import numpy as np
 from .parameters import Parameters
 from .trial import Trial
 
-FS = 2000.0                       #: sampling rate [Hz] (EXPERIMENT.md)
+FS = 2000.0                       #: sampling rate [Hz] (docs/experiment.md)
 PULSE_RATE = 100.0                #: default stimulation rate [Hz]
 REST_BEFORE = 0.2                 #: rest before an isometric train [s]
 REST_AFTER = 0.3                  #: relaxation after an isometric train [s]
@@ -93,14 +93,14 @@ def isometric_trial(params: Parameters, name: str, kind: str, offset: float, n_p
 
 
 def force_length_trials(params: Parameters, fs: float = FS) -> list[Trial]:
-    """Isometric tetani (100 Hz, 0.3 s) at l_MTC,opt − 1.0 … + 0.75 mm (EXPERIMENT.md §1)."""
+    """Isometric tetani (100 Hz, 0.3 s) at l_MTC,opt − 1.0 … + 0.75 mm (docs/experiment.md §1)."""
     n = int(round(FL_DURATION * PULSE_RATE))
     return [isometric_trial(params, f"fl_{_mm(d)}", "force_length", d * 1e-3, n, PULSE_RATE,
                             FL_DURATION, fs) for d in FL_OFFSETS_MM]
 
 
 def force_frequency_trials(params: Parameters, fs: float = FS) -> list[Trial]:
-    """Isometric 0.5-s trains at l_MTC,opt, 10 … 150 Hz (EXPERIMENT.md §2)."""
+    """Isometric 0.5-s trains at l_MTC,opt, 10 … 150 Hz (docs/experiment.md §2)."""
     return [isometric_trial(params, f"ff_{int(r):03d}Hz", "force_frequency", 0.0,
                             int(round(FF_DURATION * r)), r, FF_DURATION, fs) for r in FF_RATES]
 
@@ -130,14 +130,14 @@ def cyclic_trial(params: Parameters, name: str, kind: str, amplitude: float, fre
 
 
 def sinusoid_trials(params: Parameters, fs: float = FS) -> list[Trial]:
-    """The 20 sinusoidal trials (10 conditions × con/ecc, EXPERIMENT.md §3)."""
+    """The 20 sinusoidal trials (10 conditions × con/ecc, docs/experiment.md §3)."""
     return [cyclic_trial(params, f"sin_{a:.2f}mm_{f:g}Hz_{ph}", "sinusoid", a * 1e-3, f, n, ph,
                          fs=fs)
             for a, f, n in SINUSOIDS for ph in PHASES]
 
 
 def metabolic_trials(params: Parameters, repeat: bool = True, fs: float = FS) -> list[Trial]:
-    """The recorded first two cycles of the 2-min metabolic trials (EXPERIMENT.md §4).
+    """The recorded first two cycles of the 2-min metabolic trials (docs/experiment.md §4).
 
     Concentric and eccentric at each of :data:`METABOLIC`; with ``repeat`` a second
     concentric trial at :data:`REFERENCE` (``repeat=1``); then after blebbistatin
@@ -166,13 +166,13 @@ def _with_blebbistatin(tr: Trial) -> Trial:
 
 
 def protocol_trials(params: Parameters, repeat: bool = True, fs: float = FS) -> list[Trial]:
-    """Every trial of one animal's protocol, in the order of EXPERIMENT.md."""
+    """Every trial of one animal's protocol, in the order of docs/experiment.md."""
     return (force_length_trials(params, fs) + force_frequency_trials(params, fs)
             + sinusoid_trials(params, fs) + metabolic_trials(params, repeat, fs))
 
 
 def first_cycle(trial: Trial) -> tuple[float, float]:
-    """The first movement cycle ``[t_m, t_m + 1/f]`` of a cyclic trial [s] (MODEL.md §7).
+    """The first movement cycle ``[t_m, t_m + 1/f]`` of a cyclic trial [s] (docs/model.md §7).
 
     ``t_m`` is ``meta["movement_start"]`` when recorded, else the first sample (the same
     rule as :func:`huxley_casadi.energetics.cycle_window`); ``f`` is ``meta["frequency"]``.

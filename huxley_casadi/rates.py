@@ -1,8 +1,8 @@
-"""Cross-bridge attachment and detachment rates f(x), g(x) (MODEL.md §5).
+"""Cross-bridge attachment and detachment rates f(x), g(x) (docs/model.md §5).
 
 The piecewise-linear shapes of Huxley (1957), with the extra detachment rate ``g3`` for
 ``x > 1``, convolved with a Gaussian of standard deviation ``sigma``; the closed forms below
-are those of MODEL.md §5. Every function accepts CasADi symbols or numpy arrays. Rates are in
+are those of docs/model.md §5. Every function accepts CasADi symbols or numpy arrays. Rates are in
 s⁻¹ for the bond length ``x`` normalised by ``h``.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ def normals(x, sigma):
 
 
 def rates_from_normals(x, nrm, f1, g1, g2, g3, sigma):
-    """f(x), g(x) of MODEL.md §5 from precomputed ``normals(x, sigma)``.
+    """f(x), g(x) of docs/model.md §5 from precomputed ``normals(x, sigma)``.
 
         f(x) = f1 · [x (Φ(a) − Φ(b)) + σ (φ(a) − φ(b))]
         g(x) = g2 (1 − Φ(a)) + g1 (x Φ(a) + σ φ(a)) + g3 Φ(b)
@@ -35,17 +35,17 @@ def rates_from_normals(x, nrm, f1, g1, g2, g3, sigma):
 
 
 def smoothed_rates(x, f1, g1, g2, g3, sigma):
-    """(f(x), g(x)) [s⁻¹], the smoothed rates of MODEL.md §5 sharing one set of normals."""
+    """(f(x), g(x)) [s⁻¹], the smoothed rates of docs/model.md §5 sharing one set of normals."""
     return rates_from_normals(x, normals(x, sigma), f1, g1, g2, g3, sigma)
 
 
 def attachment_rate(x, f1, sigma):
-    """Smoothed attachment rate f(x) [s⁻¹] (MODEL.md §5)."""
+    """Smoothed attachment rate f(x) [s⁻¹] (docs/model.md §5)."""
     return rates_from_normals(x, normals(x, sigma), f1, 0.0, 0.0, 0.0, sigma)[0]
 
 
 def detachment_rate(x, g1, g2, g3, sigma):
-    """Smoothed detachment rate g(x) [s⁻¹] (MODEL.md §5)."""
+    """Smoothed detachment rate g(x) [s⁻¹] (docs/model.md §5)."""
     return rates_from_normals(x, normals(x, sigma), 0.0, g1, g2, g3, sigma)[1]
 
 
@@ -62,5 +62,5 @@ def detachment_rate_pw(x, g1, g2, g3):
 
 
 def split_weight(x, x_split, sigma):
-    """Smoothed indicator of x > x_split, w = Φ((x − x_split)/σ) (MODEL.md §7)."""
+    """Smoothed indicator of x > x_split, w = Φ((x − x_split)/σ) (docs/model.md §7)."""
     return Phi((x - x_split) / sigma)

@@ -1,4 +1,4 @@
-"""Steady states at constant filament velocity, and the force–velocity relation (MODEL.md §5).
+"""Steady states at constant filament velocity, and the force–velocity relation (docs/model.md §5).
 
 At constant sliding velocity ``u`` (in h s⁻¹; u < 0 is shortening) with q = f_isom = 1,
 Huxley's equation becomes the linear ODE in x
@@ -68,8 +68,8 @@ def steady_state(params: Parameters, u: float, *, dx: float = 2e-4,
                  smoothed: bool = True) -> SteadyState:
     """Steady distribution at constant filament velocity ``u`` [h/s] (q = f_isom = 1).
 
-    Returns the force relative to F_max (normalised by the isometric moment, MODEL.md
-    Eqn 10), the detachment fluxes J1, J2 (MODEL.md §7) and the distribution.
+    Returns the force relative to F_max (normalised by the isometric moment, docs/model.md
+    Eqn 10), the detachment fluxes J1, J2 (docs/model.md §7) and the distribution.
     ``smoothed=False`` uses the piecewise-linear rates of Huxley (1957).
     """
     u = float(u)
@@ -90,7 +90,7 @@ def steady_state(params: Parameters, u: float, *, dx: float = 2e-4,
 
 
 def velocity_to_u(params: Parameters, v_ce_rel):
-    """CE velocity in l_CE,opt s⁻¹ → filament velocity in h s⁻¹ (MODEL.md §5)."""
+    """CE velocity in l_CE,opt s⁻¹ → filament velocity in h s⁻¹ (docs/model.md §5)."""
     return np.asarray(v_ce_rel, dtype=float) * params.s_opt / (2.0 * params.h)
 
 

@@ -2,7 +2,7 @@
 
 A :class:`Trial` holds the samples as recorded, in SI units: ``t`` [s], ``l_mtc`` [m],
 ``pulse_times`` [s] and optionally the measured ``force`` [N]. It also builds what the
-integrators need: the stimulus (blocks of width ``pulse_width``, MODEL.md §1) and a smooth
+integrators need: the stimulus (blocks of width ``pulse_width``, docs/model.md §1) and a smooth
 interpolation of ``l_mtc`` with a consistent velocity (a cubic spline).
 """
 from __future__ import annotations
@@ -60,11 +60,11 @@ def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, s
       λ is the one whose residual RMS equals the quantisation noise q/√12, which is known
       exactly (the discrepancy principle; the residual grows with λ, so ``brentq`` finds
       it). GCV is not used there, because its choice on quantised lengths depends on the
-      machine. The 0.25-mm, 4-Hz eccentric sinusoid of virtual animal 7 shows it. On the
-      machine of 2026-12-16, GCV chose a λ that all but flattened the movement: 0.32 mm
-      off, the velocity off by its whole amplitude, the truth parameters' force 5.5 % F_max
-      RMS off the data instead of 0.3 %. On the machine of 12-17 it kept the movement, but
-      7.4 µm (3 % of the amplitude) off at the trial's end. The discrepancy spline is
+      machine. The 0.25-mm, 4-Hz eccentric sinusoid of virtual animal 7 shows it: on one
+      machine GCV chose a λ that all but flattened the movement (0.32 mm off, the velocity
+      off by its whole amplitude, the truth parameters' force 5.5 % F_max RMS off the data
+      instead of 0.3 %), on another it kept the movement but ended 7.4 µm (3 % of the
+      amplitude) off. The discrepancy spline is
       2.5 µm off.
     * **Other signals** (white noise above the quantisation): λ by GCV
       (``scipy.interpolate.make_smoothing_spline``). Where the GCV residual exceeds
@@ -78,7 +78,7 @@ def smoothing_spline(t: np.ndarray, y: np.ndarray) -> tuple[interpolate.PPoly, s
 
     A signal whose near-straight-line fit is already within the noise keeps GCV: there is
     nothing to bracket."""
-    from scipy.optimize import brentq
+    from scipy.optimize import brentq      # (lazily: SciPy is slow to import)
 
     t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
     mu = float(np.mean(y))
@@ -123,7 +123,7 @@ class Trial:
     name : the trial's name, used in every message.
     kind : one of :data:`KINDS`.
     meta : condition attributes (amplitude, frequency, phase, …), free form.
-    blebbistatin : cross-bridges cannot cycle (MODEL.md §7): no cross-bridge force and
+    blebbistatin : cross-bridges cannot cycle (docs/model.md §7): no cross-bridge force and
         J1 = J2 = 0, while activation follows the stimulus as before.
     smooth_length : interpolate ``l_mtc`` with a smoothing spline (GCV) instead of an
         interpolating one. Use it for measured, quantised lengths: an interpolating spline
@@ -188,7 +188,7 @@ class Trial:
         return float(self.t[-1] - self.t[0])
 
     def stimulus_intervals(self, pulse_width: float) -> np.ndarray:
-        """Merged [on, off] intervals of stimulation, clipped to the trial (MODEL.md §1)."""
+        """Merged [on, off] intervals of stimulation, clipped to the trial (docs/model.md §1)."""
         out: list[list[float]] = []
         for tp in self.pulse_times:
             on, off = tp, min(tp + pulse_width, self.t[-1])

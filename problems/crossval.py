@@ -1,4 +1,4 @@
-"""Cross-validation of the dynamic fits (MODEL.md §8; the article's Table 4).
+"""Cross-validation of the dynamic fits (docs/model.md §8; the article's Table 4).
 
 Each animal's dynamic trials (sinusoid and force–frequency) are simulated with every
 animal's dynamic parameters; the morphology — the static parameters, and F_max in the
@@ -24,9 +24,10 @@ import numpy as np
 
 from huxley_casadi.cost import Eqn14Residual
 from huxley_casadi.errors import UserError
-from huxley_casadi.identification import fresh_simulator, jsonable, provenance, write_csv, write_json
+from huxley_casadi.estimation import fresh_simulator
 from huxley_casadi.parameters import DYNAMIC, Parameters
 from huxley_casadi.processes import run_in_processes
+from huxley_casadi.records import jsonable, provenance, write_csv, write_json
 from huxley_casadi.simulation import SimulationError
 from huxley_casadi.trial import Trial
 
@@ -90,7 +91,7 @@ def _row(target, trials: Sequence[Trial], own: Parameters, sources: list, dyn: l
     """RMSE_rel of one animal's data with each source's dynamic parameters, in the order
     of ``sources``, with the failures and the simulations' warnings, each naming the pair
     (a warning names only its trial; in a worker process it would go to stderr unnamed).
-    The row's simulators are new (identification.fresh_simulator), so it does not depend
+    The row's simulators are new (estimation.fresh_simulator), so it does not depend
     on what the process ran before, nor on whether the rows run in one process or
     several; within the row they refine as its entries need."""
     dyn_trials = dynamic_trials(trials, f"animal {target}")
@@ -146,7 +147,7 @@ def _row_task(index, job):
 
 def heatmap(cv: CrossValidation, path) -> Path:
     """The matrix as a heatmap figure (PNG/PDF by suffix)."""
-    import matplotlib
+    import matplotlib        # (lazily: for the figure only, slow to import)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -1,4 +1,4 @@
-"""The energetics problem of one animal (MODEL.md §7; §8 step 3): c1, c2, c3 from its
+"""The energetics problem of one animal (docs/model.md §7; §8 step 3): c1, c2, c3 from its
 metabolic trials.
 
 Each metabolic trial's first contraction cycle is simulated with the animal's parameters
@@ -26,13 +26,14 @@ import casadi as ca
 import numpy as np
 import scipy
 
-from huxley_casadi import __version__
+from huxley_casadi._version import __version__
 from huxley_casadi.cost import rmse_rel
 from huxley_casadi.energetics import (COSTS, CycleFeatures, EnergeticsFit, cycle_features,
                                       cycle_period, cycle_signal, fit_energetics,
                                       simulate_first_cycle)
 from huxley_casadi.errors import UserError
 from huxley_casadi.parameters import Parameters
+from huxley_casadi.records import jsonable
 from huxley_casadi.simulation import SimulationResult
 from huxley_casadi.trial import Trial
 
@@ -74,23 +75,6 @@ def _lookup(trial: Trial, given: Mapping | None, key: str, animal, required: boo
         raise UserError(f"{_where(animal, trial.name)}: {src} = {v!r} is not a number") from None
 
 
-def _jsonable(v):
-    """Plain JSON types; NaN and inf as None, numpy values as Python ones."""
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if v is None or isinstance(v, str):
-        return v
-    return str(v)
-
-
 @dataclass(frozen=True)
 class CycleTrace:
     """The first movement cycle of one metabolic trial, simulated and measured.
@@ -101,7 +85,7 @@ class CycleTrace:
     t : sample times over the cycle [s] (ends exactly at t0 and t0 + T).
     l_mtc : MTC length [m]; force_model : simulated F_SEE [N]; force_measured : the
         recording's force [N] (None without one); p_cb, p_act : simulated cross-bridge and
-        activation power with the costs in ``params`` when simulated [W kg⁻¹] (MODEL.md
+        activation power with the costs in ``params`` when simulated [W kg⁻¹] (docs/model.md
         Eqns 11, 12; the fit's costs rescale them, see :meth:`with_costs`).
     j1, j2 : simulated detachment fluxes [s⁻¹]; gamma : γ [-].
     """
@@ -182,7 +166,7 @@ class EnergeticsProblem:
         return self.params.mass if self.mass is None else self.mass
 
     def features(self) -> list[CycleFeatures]:
-        """Cycle features of every trial (MODEL.md §7), simulated on first use."""
+        """Cycle features of every trial (docs/model.md §7), simulated on first use."""
         if self._features is None:
             self._simulate()
         return self._features
@@ -203,9 +187,9 @@ class EnergeticsProblem:
         out = result_dict(fit, self.features(), F_max=self.params.F_max, traces=self.traces())
         out["mass"] = self.bundle_mass
         out["provenance"].update(simulation_method=self.sim_method,
-                                 simulation_options=_jsonable(self.sim_options),
+                                 simulation_options=jsonable(self.sim_options),
                                  simulation_wall_time_s=self.sim_wall_time,
-                                 parameters=_jsonable(self.params.to_dict()))
+                                 parameters=jsonable(self.params.to_dict()))
         return out
 
 
@@ -263,7 +247,7 @@ def prepare(params: Parameters, trials: Sequence[Trial], *, animal=None,
 
 
 def force_rmse_rel(traces: Sequence[CycleTrace], F_max: float) -> float | None:
-    """RMSE_rel (MODEL.md Eqn 14, :func:`huxley_casadi.cost.rmse_rel`) over the given
+    """RMSE_rel (docs/model.md Eqn 14, :func:`huxley_casadi.cost.rmse_rel`) over the given
     simulated cycles [% of F_max]; None when none of them has a measured force."""
     have = [c for c in traces if c.force_measured is not None]
     if not have:
@@ -321,7 +305,7 @@ def result_dict(fit: EnergeticsFit, features: Sequence[CycleFeatures] | None = N
                          "numpy": np.__version__, "scipy": scipy.__version__,
                          "python": platform.python_version(), "fit": "scipy.optimize.lsq_linear "
                          "(bvls) for c >= 0; numpy.linalg.pinv for the unconstrained solution"}
-    return _jsonable(out)
+    return jsonable(out)
 
 
 def solve_features(features: Sequence[CycleFeatures], measured, r_F, *, animal=None,

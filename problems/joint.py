@@ -1,51 +1,34 @@
 """The joint fit: static and dynamic parameters together, on every trial of one animal.
 
-MODEL.md §8 fits the static parameters to the force–length data (stage 1) and then the
-dynamic ones to the sinusoid and force–frequency trials (stage 2). The two stages share
-parameters through the model: the tetanic plateau depends on τ_act, τ_deact and κ (a
-100-Hz train reaches q ≈ 0.9), while the dynamic trials depend on l_SEE,0 and l_CE,opt.
-Alternating the stages converges to the point where each stage is optimal given the other,
-which need not be the optimum of the data as a whole. Under model revision 1 the plateau
-also depended on g2 through the grid (5e-4 F_max), and the alternation left l_SEE,0 4.6 %
-and l_CE,opt 1.5 % off on virtual animals 1 and 2; revision 2 removed that lever
-(docs/identification.md §5).
+docs/model.md §8 fits the static parameters to the force–length data (stage 1) and then
+the dynamic ones to the sinusoid and force–frequency trials (stage 2). The two stages
+share parameters through the model: the tetanic plateau depends on τ_act, τ_deact and κ
+(a 100-Hz train reaches q ≈ 0.9), while the dynamic trials depend on l_SEE,0 and
+l_CE,opt. Alternating the stages converges to the point where each stage is optimal given
+the other, which need not be the optimum of the data as a whole (docs/identification.md).
 
-This problem is the optional last step of :func:`problems.dynamic.identify_animal`
-(``joint=True``, ``identify --joint``): all ten free
-parameters (``f1, g2, g3, tau_act, tau_deact, kappa, F_max, l_ce_opt, l_see_slack,
-eps_pee``; l_PEE,0 tied to l_CE,opt) fitted to one residual,
-:class:`~huxley_casadi.cost.JointResidual` — the dynamic trials' Eqn 14 and the static
-window means, each window weighted by the precision of its mean — from the alternation's
-end point (one start). Its sensitivities are computed in two passes that re-use the
-compiled steps of the static and the dynamic fit (``sens_groups``), so it compiles
-nothing new.
+This problem is the last step of :func:`problems.procedure.identify_animal` (the
+settings' ``joint``, ``identify --joint``, on by default): all ten free parameters
+(``f1, g2, g3, tau_act, tau_deact, kappa, F_max, l_ce_opt, l_see_slack, eps_pee``;
+l_PEE,0 tied to l_CE,opt) fitted to one residual, :class:`~huxley_casadi.cost.JointResidual`
+— the dynamic trials' Eqn 14 and the static window means, each window weighted by the
+precision of its mean — from the alternation's end point (one start). Its sensitivities
+are computed in two passes that re-use the compiled steps of the static and the dynamic
+fit (``sens_groups``).
 
-Why a refinement pass on a grid of half the spacing (:data:`REFINED_DXI`, one start from
-the first pass's optimum): along the valley that joins l_SEE,0, l_CE,opt and the dynamic
-parameters, the cost on the default grid (Δξ = 0.05 h, as wide as the rates' smoothing σ)
-carries a ripple of about 1e-6 (relative 2e-5) on a well only 7e-6 deep, and IPOPT stops in
-one of its dimples. Measured on virtual animal 2 (2026-12-16), on the line from the first
-pass's optimum (l_SEE,0 −2.08 %) to the truth: at Δξ = 0.05 h the cost rose again at the
-first tenth of the way; at Δξ = 0.025 h it was a smooth parabola (second differences
-0.29–0.39e-6, a quadratic fits within 3.4e-8), with its minimum 57 % of the way to the
-truth (docs/identification.md §5). The first pass
-brings the fit into that well cheaply; the refined pass (two more compiles of the
-sensitivity steps, ~10 min and 4.5 GB of memory for gcc each on first use; 5–6× the
-cost per evaluation with sensitivities, docs/numerics.md) finishes it. It starts at an
-optimum, where the gradient of IPOPT's default barrier outweighs the cost's, so it runs
-with a small fixed barrier (``problems.dynamic.JOINT_REFINED_IPOPT``): with the default one
-animal 2's RMSE_rel rose 0.3028 → 0.3036 → 0.3041 % over its first iterations. Or it runs
-by trust-region least squares (``solver="trf"``, ``identify --refine-solver trf``), which
-takes the Gauss–Newton steps whole (docs/identification.md §5).
-
-Status (experimental, 2026-12-16): on noise-free data (tests/test_identification.py, 3
-dynamic + 4 force–length trials of animal 1), from the kind of point the alternation left
-under revision 1 (l_SEE,0 +4.6 %, l_CE,opt −1.4 %, g2 ×2.45) it recovers all ten parameters
-within 0.2 %. Under revision 1 it stalled there on a valley rippled by the grid (g2 +191 %,
-l_SEE,0 +4.2 %), as IPOPT, Gauss–Newton and trust-region least squares all did. ::
+Why the grid of half the spacing (:data:`REFINED_DXI`): along the valley that joins
+l_SEE,0, l_CE,opt and the dynamic parameters, the cost on the default grid (Δξ = 0.05 h,
+as wide as the rates' smoothing σ) carries a ripple of about 1e-6 (relative 2e-5) on a
+well only 7e-6 deep, and a local solver stops in one of its dimples; at Δξ = 0.025 h the
+cost along that line is a smooth parabola (docs/identification.md). The pass on the
+refined grid starts at an optimum or near one, where the gradient of IPOPT's default
+barrier outweighs the cost's, so with IPOPT it runs with a small fixed barrier
+(``problems.procedure.JOINT_REFINED_IPOPT``); by trust-region least squares
+(``solver="trf"``, the default ``refine_solver``) it takes the Gauss–Newton steps
+whole. ::
 
     problem = prepare(trials, fibre_length_rest, params)     # params: the alternation's
-    fit = identification.fit(problem, starts(problem))       # one start, at params
+    fit = estimation.fit(problem, starts(problem))            # one start, at params
 """
 from __future__ import annotations
 
@@ -55,19 +38,20 @@ import numpy as np
 
 from huxley_casadi.cost import Eqn14Residual, JointResidual, WindowResidual
 from huxley_casadi.grid import DEFAULT_DXI
-from huxley_casadi.identification import DYNAMIC_BOUNDS, LeastSquaresProblem, ParameterSpace
+from huxley_casadi.estimation import DYNAMIC_BOUNDS, LeastSquaresProblem, ParameterSpace
 from huxley_casadi.parameters import DYNAMIC, STATIC, Parameters
 from huxley_casadi.trial import Trial
 
 from . import dynamic as dynamic_problem
 from . import static as static_problem
+from .settings import JOINT_REFINED_DXI
 
 #: the free parameters, in this order
 NAMES = DYNAMIC + STATIC
 #: one sensitivity pass per stage's compiled step
 SENS_GROUPS = (dynamic_problem.SENS_NAMES, static_problem.SENS_NAMES)
 #: the grid spacing [h] of the refinement pass (see the module docstring)
-REFINED_DXI = dynamic_problem.JOINT_REFINED_DXI
+REFINED_DXI = JOINT_REFINED_DXI
 
 
 def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters, *,
@@ -86,7 +70,7 @@ def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters,
         are stage 1's (:func:`problems.static.bounds`).
     dxi : bond-length grid spacing [h] of the simulations (default: the library's; the
         refinement pass uses ``DEFAULT_DXI / 2``, see :data:`REFINED_DXI`).
-    solver : "ipopt" or "trf" (``identification.SOLVERS``).
+    solver : "ipopt" or "trf" (``estimation.SOLVERS``).
     """
     where = f"animal {animal}"
     dyn = dynamic_problem.dynamic_trials(trials, where)

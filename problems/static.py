@@ -1,4 +1,4 @@
-"""Stage 1 of MODEL.md §8: the static parameters from the force–length trials.
+"""Stage 1 of docs/model.md §8: the static parameters from the force–length trials.
 
 ``F_max``, ``l_ce_opt`` (bounded to 0.9–1.1 × the fibre length at rest), ``l_see_slack``
 and ``eps_pee`` are fitted to the active and passive force–length data of one animal: per
@@ -10,25 +10,24 @@ This matters: a "fused" 100-Hz tetanus of 4-ms pulses does not reach q = 1. γ s
 near 0.6 (a 40 % duty cycle with τ_act < τ_deact), so q ≈ 0.9 for animal 1 and the
 plateau is ≈ 0.9 · F_max · f_isom; a static fit that assumed q = 1 would put F_max ~10 %
 low. The plateau depends on τ_act, τ_deact and κ, so the static fit holds the dynamic
-parameters at their current estimate, and :func:`problems.dynamic.identify_animal`
+parameters at their current estimate, and :func:`problems.procedure.identify_animal`
 alternates stage 1 and stage 2 until the static parameters stop changing.
 
-``l_pee_slack`` follows ``l_ce_opt`` (MODEL.md §9: l_PEE,0 = 1.0 · l_CE,opt) through a tie,
+``l_pee_slack`` follows ``l_ce_opt`` (docs/model.md §9: l_PEE,0 = 1.0 · l_CE,opt) through a tie,
 so its sensitivity enters the l_CE,opt column of the Jacobian. ::
 
     problem = prepare(animal, base)            # base: fixed + current dynamic values
-    fit = identification.fit(problem, starts(problem, animal, 4, seed=1))
+    fit = estimation.fit(problem, starts(problem, animal, 4, seed=1))
 """
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
 
 from huxley_casadi.cost import WindowResidual
 from huxley_casadi.errors import UserError
-from huxley_casadi.identification import LeastSquaresProblem, ParameterSpace, sample_starts
+from huxley_casadi.estimation import LeastSquaresProblem, ParameterSpace, sample_starts
 from huxley_casadi.parameters import STATIC, Parameters
 from huxley_casadi.trial import Trial
 
@@ -38,7 +37,7 @@ SENS_NAMES = STATIC + ("l_pee_slack",)
 PLATEAU = 0.1
 #: end the passive window this long before the first pulse [s]
 PASSIVE_GUARD = 1e-3
-#: bounds of l_ce_opt relative to the fibre length at rest (MODEL.md §8)
+#: bounds of l_ce_opt relative to the fibre length at rest (docs/model.md §8)
 L_CE_OPT_RANGE = (0.9, 1.1)
 #: bounds of F_max relative to the largest measured active plateau force
 F_MAX_RANGE = (0.5, 3.0)
@@ -101,7 +100,7 @@ def bounds(trials: Sequence[Trial], fibre_length_rest: float, pulse_width: float
 
 def optimum_length_guess(trials: Sequence[Trial], pulse_width: float) -> float:
     """l_MTC,opt as the experimenter recorded it: the median of ``l_MTC − meta['offset']``
-    (EXPERIMENT.md: lengths relative to l_MTC,opt), or, without offsets, the length of the
+    (docs/experiment.md: lengths relative to l_MTC,opt), or, without offsets, the length of the
     strongest tetanus [m]."""
     offs = [(float(np.median(tr.l_mtc)) - float(tr.meta["offset"])) for tr in trials
             if isinstance(tr.meta.get("offset"), (int, float))]

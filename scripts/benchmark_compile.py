@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     import huxley_casadi as hc
     from huxley_casadi import collocation, io, jit
     from huxley_casadi.collocation_loop import LoopStepper
-    from problems import joint as jp
+    from huxley_casadi.problems import joint as jp
 
     cc = jit.compiler()
     if cc is None:

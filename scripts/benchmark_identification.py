@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Benchmark of one animal's dynamic fit (issue 4 §9): prints, does not assert.
+"""Benchmark of one animal's dynamic fit (docs/identification.md): prints, does not assert.
 
     python scripts/benchmark_identification.py [--data data/virtual_lab.h5] [--animal 1]
         [--starts 4] [--workers 2] [--evals 3]
@@ -46,9 +46,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import huxley_casadi as hc
-    from huxley_casadi import identification as idf
+    from huxley_casadi import estimation
     from huxley_casadi import io
-    from problems import dynamic as dynamic_problem
+    from huxley_casadi.problems import dynamic as dynamic_problem
 
     animals = io.load_animals(args.data)
     a = next(v for k, v in animals.items() if str(k) == args.animal)
@@ -57,11 +57,11 @@ def main(argv=None) -> int:
         P = hc.Parameters.from_dict({k: v for k, v in truth.items() if k in hc.Parameters.NAMES})
         src = "truth (provenance)"
     else:
-        from problems import static as static_problem
+        from huxley_casadi.problems import static as static_problem
 
         sp = static_problem.prepare(a.trials, a.fibre_length_rest, hc.Parameters().replace(
             **dynamic_problem.PRIOR), animal=a.id)
-        P = idf.fit(sp, static_problem.starts(sp, a.fibre_length_rest, 1, 0)).params
+        P = estimation.fit(sp, static_problem.starts(sp, a.fibre_length_rest, 1, 0)).params
         src = "stage-1 fit"
     pb = dynamic_problem.prepare(a.trials, P, animal=a.id,
                                  samples_per_step=args.samples_per_step)
@@ -70,8 +70,8 @@ def main(argv=None) -> int:
           f"{pb.residual.size} residuals; static parameters: {src}")
 
     t0 = time.perf_counter()
-    wt = idf.warm_up(pb)
-    ev = idf.Evaluator(pb)
+    wt = estimation.warm_up(pb)
+    ev = estimation.Evaluator(pb)
     print(f"set-up: simulators and compiled steps {time.perf_counter() - t0:.1f} s "
           f"(warm-up {wt:.1f} s)")
     z = pb.space.to_z({n: getattr(P, n) for n in hc.DYNAMIC})
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         return 0
     starts = dynamic_problem.starts(pb, args.starts, args.seed)
     t1 = time.perf_counter()
-    res = idf.run_starts(pb, starts, workers=args.workers, progress=not args.quiet)
+    res = estimation.run_starts(pb, starts, workers=args.workers, progress=not args.quiet)
     wall = time.perf_counter() - t1
     print(f"\nstage 2, {args.starts} starts on {args.workers} worker process(es): {wall:.0f} s wall "
           f"({wall / 60:.1f} min)")

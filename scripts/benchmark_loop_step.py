@@ -16,16 +16,13 @@ import os
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import huxley_casadi as hc  # noqa: E402
-from huxley_casadi.collocation import RadauStepper  # noqa: E402
-from huxley_casadi.collocation_loop import LoopStepper  # noqa: E402
+import huxley_casadi as hc
+from benchmark_trial import bench_trial
+from huxley_casadi.collocation import RadauStepper
+from huxley_casadi.collocation_loop import LoopStepper
 
 
 def _best(F, *args, repeat=5):
@@ -51,7 +48,6 @@ def main(argv=None) -> int:
     if not args.warm:
         os.environ["HUXLEY_CASADI_CACHE"] = tempfile.mkdtemp(prefix="hc_cache_")
     from huxley_casadi.jit import compiled
-    from benchmark_simulation import bench_trial
 
     theta = tuple(args.params.split(","))
     p = hc.Parameters.virtual_animal(args.animal)

@@ -10,7 +10,7 @@ as one iteration of an identify --joint fit does, without freeing the previous g
 simulators (the fit's second pass runs in the process of the first). After each grid it
 prints the process's resident memory and its peak (Linux /proc/self/status).
 
-``--chunk`` sets ``simulation.CHUNK_STEPS`` (steps per compiled-trajectory evaluation);
+``--chunk`` sets ``simulation.steps.CHUNK_STEPS`` (steps per compiled-trajectory evaluation);
 ``--chunk 0`` integrates each trial in one ``mapaccum``, as before chunking. The point is
 the joint first pass's values from ``--result`` if given, else the animal's truth from the
 file's provenance.
@@ -53,11 +53,11 @@ def main(argv=None) -> int:
     import casadi as ca
     import huxley_casadi as hc
     from huxley_casadi import io, simulation
-    from huxley_casadi.identification import Evaluator
-    from problems import joint as jp
+    from huxley_casadi.estimation import Evaluator
+    from huxley_casadi.problems import joint as jp
 
     if args.chunk is not None:
-        simulation.CHUNK_STEPS = args.chunk if args.chunk > 0 else 10 ** 12
+        simulation.steps.CHUNK_STEPS = args.chunk if args.chunk > 0 else 10 ** 12
     animals = io.load_animals(args.data)
     animal = next((a for k, a in animals.items() if str(k) == str(args.animal)), None)
     if animal is None:
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         where = "the truth"
     base = hc.Parameters().replace(**values)
     base = base.replace(l_pee_slack=base.l_ce_opt)
-    chunk = simulation.CHUNK_STEPS
+    chunk = simulation.steps.CHUNK_STEPS
     print(f"# memory of the joint fit's Jacobian evaluations, animal {args.animal}")
     print()
     print(f"at {where}; {len(animal.trials)} trials; chunk "

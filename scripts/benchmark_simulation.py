@@ -21,19 +21,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import huxley_casadi as hc  # noqa: E402
-from huxley_casadi import simulation  # noqa: E402
-from huxley_casadi.collocation import RadauStepper  # noqa: E402
-
-
-def bench_trial(p: hc.Parameters) -> hc.Trial:
-    fs = 2000.0
-    t = np.arange(2001) / fs
-    l = p.l_mtc_opt + 0.5e-3 * np.cos(2 * np.pi * 2.0 * t)     # starts at the length maximum
-    pulses = np.concatenate([c / 2.0 + np.arange(5) / 100.0 for c in range(2)])
-    return hc.Trial(t=t, l_mtc=l, pulse_times=pulses, name="sin_0.50mm_2Hz_con_1s")
+import huxley_casadi as hc
+from benchmark_trial import bench_trial
+from huxley_casadi import simulation
+from huxley_casadi.collocation import RadauStepper
 
 
 def reference_loop() -> float:
@@ -48,8 +39,8 @@ def reference_loop() -> float:
 def reference_compiled(repeat: int = 5) -> float:
     """Nanoseconds per instruction of a fixed compiled SX kernel (gcc, the project's flags).
 
-    The pure-Python loop does not track compiled code: on 2026-12-17 it ran 1.25 s where
-    it had run 0.99 s, while the compiled collocation step ran 2.3× faster. The kernel is
+    The pure-Python loop does not track compiled code: it has run 1.25 s where it had
+    run 0.99 s on the same host, while the compiled collocation step ran 2.3× faster. The kernel is
     what the step is made of — straight-line multiply–adds with erf and exp — so this is
     the figure to compare the step's times by across machines."""
     from huxley_casadi.jit import compiled
@@ -139,7 +130,7 @@ def main(argv=None) -> int:
     sim = hc.Simulator(tr)
     r = sim.run(p)
     t_compile = time.perf_counter() - t0
-    say(f"model build (the step, layout {simulation.STEP_LAYOUT!r}: "
+    say(f"model build (the step, layout {sim.layout!r}: "
         f"{type(stepper).__name__}, {stepper.iterations} Newton + {stepper.chord} chord "
         f"iterations): {t_build:.2f} s; compile (gcc, cold cache) and first run: "
         f"{t_compile:.2f} s, a {library_mb(stepper.step):.2f} MB library; later builds load "
@@ -155,10 +146,7 @@ def main(argv=None) -> int:
         f"max residual {r.max_residual / p.F_max:.1e} F_max")
     # the other layout, side by side: the unrolled straight-line SX step (its code grows
     # with the window; docs/numerics.md, "The plain step in loops")
-    sim_u = hc.Simulator(tr)
-    st = sim_u.stepper
-    sim_u.stepper = simulation._stepper(st.N, sim_u.dxi, sim_u.x_lo, st.max_shift, "unrolled",
-                                        "all", st.iterations, st.chord, 1, "unrolled")
+    sim_u = hc.Simulator(tr, layout="unrolled")
     assert type(sim_u.stepper) is RadauStepper
     t0 = time.perf_counter()
     sim_u.run(p)

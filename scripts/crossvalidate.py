@@ -6,7 +6,8 @@
 """
 import sys
 
-from huxley_casadi.commands.crossval import main
+from huxley_casadi.commands import crossval
+from huxley_casadi.commands.common import script_main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(script_main(crossval, "crossvalidate.py"))

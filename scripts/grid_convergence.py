@@ -1,16 +1,16 @@
 #!/usr/bin/env python
-"""Convergence study of the bond-length grid (MODEL.md §5: "their effect on force must be
-measured"). Prints two tables and writes them to docs/grid_convergence.md.
+"""Convergence study of the bond-length grid (docs/model.md §5: "their effect on force must be
+measured"). Prints two tables and writes them to results/grid_convergence.md.
 
 A. Spacing: the moving-window collocation at Δξ = 0.1, 0.05, 0.025 against Δξ = 0.0125
    (4× finer than the default 0.05), on a wide window so that extent does not interfere;
    error = max |F − F_ref| / F_max over the trial; observed order from successive errors.
 B. Extent: windows [x_lo, x_hi] at the default Δξ against a very wide window.
 
-For every trial type of the protocol (EXPERIMENT.md), for virtual animals 1, 5 (smallest
+For every trial type of the protocol (docs/experiment.md), for virtual animals 1, 5 (smallest
 g2 and g3: bridges reach farthest) and 6 (largest g2).
 
-    python scripts/grid_convergence.py [--animals 1 5 6] [--out docs/grid_convergence.md]
+    python scripts/grid_convergence.py [--animals 1 5 6] [--out results/grid_convergence.md]
 """
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ def write_report(out: Path, rows_a, rows_b, elapsed: float, final: bool = False)
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--animals", type=int, nargs="+", default=[5, 6, 1])
-    ap.add_argument("--out", type=Path, default=Path("docs/grid_convergence.md"))
+    ap.add_argument("--out", type=Path, default=Path("results/grid_convergence.md"))
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     rows_a, rows_b = [], []

@@ -52,8 +52,8 @@ def main(argv=None) -> int:
 
     import huxley_casadi as hc
     from huxley_casadi import io
-    from huxley_casadi.identification import Evaluator
-    from problems import joint as jp
+    from huxley_casadi.estimation import Evaluator
+    from huxley_casadi.problems import joint as jp
 
     d = json.loads(Path(args.result).read_text())
     k = str(d["animal"])

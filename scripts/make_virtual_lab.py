@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Generate the shipped virtual-lab dataset ``data/virtual_lab.h5`` (EXPERIMENT.md).
+"""Generate the shipped virtual-lab dataset ``data/virtual_lab.h5`` (docs/experiment.md).
 
 A thin wrapper of ``huxley-casadi lab`` (logic in ``huxley_casadi.virtual_lab``)::
 

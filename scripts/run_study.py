@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Run the whole study on a recording and write its report: a thin wrapper of
-``huxley-casadi study`` (logic in ``huxley_casadi.study`` and ``huxley_casadi.report``)::
+``huxley-casadi study`` (logic in ``huxley_casadi.workflows.study`` and ``huxley_casadi.reporting``)::
 
     python scripts/run_study.py --quick --data data/virtual_lab.h5 --out results/
     python scripts/run_study.py --data data/virtual_lab.h5 --out results/ --workers 2
@@ -12,7 +12,8 @@ writes ``DIR/report.md`` and ``DIR/report.html`` (figures in ``DIR/figures``, ta
 """
 import sys
 
-from huxley_casadi.commands.study import main
+from huxley_casadi.commands import study
+from huxley_casadi.commands.common import script_main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(script_main(study, "run_study.py"))

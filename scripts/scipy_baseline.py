@@ -1,6 +1,6 @@
 """A straightforward scipy implementation of the same model, for the benchmark only.
 
-The DAE of MODEL.md §6 as an ODE in (n, γ): at every right-hand-side evaluation l_CE is
+The DAE of docs/model.md §6 as an ODE in (n, γ): at every right-hand-side evaluation l_CE is
 found from the force balance (Eqn 2) by a bracketing root finder, then Eqn 7 and Eqn 6 give
 the derivatives. Integrated with ``solve_ivp`` (BDF),
 restarted at every stimulus edge, on the same fixed grid of material points that covers
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     import time
 
     import huxley_casadi as hc
-    from benchmark_simulation import bench_trial
+    from benchmark_trial import bench_trial
 
     ap = argparse.ArgumentParser(description="The scipy solve_ivp baseline of the benchmark "
                                              "(1 s sinusoid, 0.5 mm, 2 Hz, virtual animal 1).")
@@ -103,7 +103,5 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     import sys
-    from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     sys.exit(main())

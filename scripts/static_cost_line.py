@@ -6,7 +6,7 @@ truth's, on two bond-length grids (a diagnostic of stage 1; docs/identification.
         [--points 5] [--dxi 0.05,0.025] [--fit DXI]
 
 The stage-1 problem (problems/static.py: the animal's force–length trials, the window
-residuals of MODEL.md §8 step 1) is built with the result's parameters as base, and its
+residuals of docs/model.md §8 step 1) is built with the result's parameters as base, and its
 cost ½ Σ r² evaluated at the static values (F_max, l_ce_opt, l_see_slack, eps_pee)
 z(α) = z_fit + α (z_truth − z_fit), α = 0 … 1, on each grid spacing Δξ [h]: once with the
 result's dynamic parameters and once with g2 (the weak direction) at the truth. Printed
@@ -38,10 +38,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import huxley_casadi as hc
-    from huxley_casadi import identification as idf
+    from huxley_casadi import estimation
     from huxley_casadi.errors import UserError
     from huxley_casadi.io import load_animals, read_provenance
-    from problems import static
+    from huxley_casadi.problems import static
 
     try:
         with open(args.result) as f:
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
                         ("g2 at the truth", fit.replace(g2=truth["g2"]))):
         pb = static.prepare(animal.trials, animal.fibre_length_rest, base, animal=k)
         for dxi in (float(v) for v in args.dxi.split(",")):
-            ev = idf.Evaluator(dataclasses.replace(pb, dxi=dxi))
+            ev = estimation.Evaluator(dataclasses.replace(pb, dxi=dxi))
             z0 = pb.space.to_z({n: res["static"][n] for n in names})
             z1 = pb.space.to_z({n: truth[n] for n in names})
             with warnings.catch_warnings():
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
         pb = static.prepare(animal.trials, animal.fibre_length_rest, fit, animal=k)
         pb = dataclasses.replace(pb, dxi=args.fit)
         z0 = pb.space.to_z({n: res["static"][n] for n in names})
-        r = idf.solve_start(pb, z0, 0, 1, progress=True, stream=sys.stderr)
+        r = estimation.solve_start(pb, z0, 0, 1, progress=True, stream=sys.stderr)
         rel = lambda d: ", ".join(f"{n} {100 * (d[n] / truth[n] - 1):+.2f} %" for n in names)  # noqa: E731
         print(f"stage 1 on Δξ {args.fit:g} h from the result: {r.status}, {r.iterations} "
               f"iterations, {r.wall_time:.0f} s, RMSE {r.rmse:.4f} %\n"

@@ -1,4 +1,4 @@
-"""Shared trial factories for the tests (2 kHz sampling as in EXPERIMENT.md)."""
+"""Shared trial factories for the tests (2 kHz sampling as in docs/experiment.md)."""
 from __future__ import annotations
 
 import os
@@ -56,7 +56,7 @@ def _compiled_steps():
         return
     from huxley_casadi.jit import compile_many
     from huxley_casadi.simulation import step_recipes
-    from problems import dynamic, static
+    from huxley_casadi.problems import dynamic, static
 
     compile_many(step_recipes((dynamic.SENS_NAMES, static.SENS_NAMES))
                  + step_recipes((dynamic.SENS_NAMES_F_MAX,), COARSE_DXI))

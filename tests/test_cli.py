@@ -1,5 +1,5 @@
 """The ``huxley-casadi`` console script end to end: every subcommand on a tiny dataset,
-the exit codes (0 ok, 1 bad input with a one-line message, 2 solver failure), ``--help``
+the exit codes (0 ok, 1 bad input with a one-line message, 3 solver failure), ``--help``
 of every subcommand and of every script in ``scripts/``.
 
 The tiny dataset: animals 1 and 2 of the shipped virtual laboratory with three
@@ -10,6 +10,7 @@ parameters in the identification format, so that cross-validation has two animal
 """
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -23,6 +24,7 @@ import pytest
 import huxley_casadi as hc
 from huxley_casadi import cli
 from huxley_casadi.cost import rmse_rel
+from huxley_casadi.errors import EXIT_SOLVER_FAILURE
 from huxley_casadi.csv_import import export_csv
 from huxley_casadi.io import Animal, load_animals, read_provenance, write_animals
 from huxley_casadi.parameters import DYNAMIC, STATIC
@@ -129,11 +131,11 @@ def test_every_script_answers_help(script):
 
 # -- data: check, import, plot, lab, simulate ---------------------------------------------
 def test_check(work, capsys):
-    rc, out, _ = run(["check", work["data"]], capsys)
+    rc, out, _ = run(["check", "--data", work["data"]], capsys)
     assert rc == 0 and str(work["data"]) in out
     bad = work["dir"] / "not_hdf5.h5"
     bad.write_text("not an HDF5 file")
-    rc, out, _ = run(["check", "--quiet", bad], capsys)
+    rc, out, _ = run(["check", "--quiet", "--data", bad], capsys)
     assert rc == 1 and "error" in out and str(bad) in out
 
 
@@ -156,11 +158,11 @@ def test_import_round_trip(work, capsys):
 
 def test_plot(work, capsys):
     png = work["dir"] / "look.png"
-    rc, out, _ = run(["plot", work["data"], "--animal", "1", "--trial", "sin_0.10mm_4Hz_con",
-                      "--out", png], capsys)
+    rc, out, _ = run(["plot", "--data", work["data"], "--animal", "1", "--trial",
+                      "sin_0.10mm_4Hz_con", "--out", png], capsys)
     assert rc == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    rc, _, err = run(["plot", work["data"], "--animal", "7", "--trial", "x"], capsys)
-    assert rc == 1 and "no animal 7" in one_line(err)
+    rc, _, err = run(["plot", "--data", work["data"], "--animal", "7", "--trial", "x"], capsys)
+    assert rc == 1 and "no animal '7'" in one_line(err)
 
 
 def test_lab_one_trial(work, capsys):
@@ -240,13 +242,13 @@ def identified(work):
     return dict(dir=out, d=fake_identification(out, work["data"], (1, 2)))
 
 
-def test_identify_solver_failure_exits_2(work, capsys):
+def test_identify_solver_failure_exits_3(work, capsys):
     """End to end, the failure path: one IPOPT iteration cannot converge; the message is
     one line with the IPOPT status, nothing is accepted silently."""
     out = work["dir"] / "fail"
     rc, _, err = run(["identify", "--data", work["data"], "--animal", "1", "--out", out,
                       *IDENT, "--max-iter", "1", "--quiet"], capsys)
-    assert rc == 2
+    assert rc == EXIT_SOLVER_FAILURE == 3
     line = one_line(err)
     assert "solver failure" in line and "Maximum_Iterations_Exceeded" in line
     assert not (out / "animal_1.json").exists()
@@ -456,3 +458,29 @@ def test_acceptance_report_only_judges_finished_results(work, identified, tmp_pa
     capsys.readouterr()
     assert acc.main([*argv[:2], "--animals", "1,3", *argv[4:]]) == 1
     assert "animal_3.json" in one_line(capsys.readouterr().err)
+
+
+def test_every_subcommand_follows_the_conventions():
+    """One convention (commands/common.py): --quiet on every subcommand, --out with -o
+    wherever there is an output, --data FILE for the recording read, --method the
+    integrator, the exit codes in every --help."""
+    from huxley_casadi.errors import EXIT_CODES_HELP
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    reads_a_recording = {"simulate", "check", "plot", "identify", "crossval", "energetics",
+                         "study"}
+    for name, p in sub.choices.items():
+        opts = {s: a for a in p._actions for s in a.option_strings}
+        assert "--quiet" in opts, name
+        if "--out" in opts:
+            assert opts["--out"] is opts["-o"], name
+        else:
+            assert name == "check", name
+        assert ("--data" in opts) == (name in reads_a_recording), name
+        if "--method" in opts:
+            assert set(opts["--method"].choices) == {"collocation", "idas"}, name
+        assert p.epilog == EXIT_CODES_HELP, name
+    for name in ("simulate", "energetics", "export"):
+        opts = {s for a in sub.choices[name]._actions for s in a.option_strings}
+        assert {"--params", "--virtual"} <= opts, name

@@ -1,4 +1,4 @@
-"""The fitting cost (MODEL.md Eqn 14) and the force–length window cost."""
+"""The fitting cost (docs/model.md Eqn 14) and the force–length window cost."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,7 +1,7 @@
-"""Energetics (MODEL.md §7): cycle features, the linear metabolic model and the c1–c3 fit.
+"""Energetics (docs/model.md §7): cycle features, the linear metabolic model and the c1–c3 fit.
 
 Features come from real simulations of virtual animal 1's metabolic protocol
-(EXPERIMENT.md §4), one cycle each; the fits are then checked for exact recovery,
+(docs/experiment.md §4), one cycle each; the fits are then checked for exact recovery,
 the bound c ≥ 0, blebbistatin handling, bad input and the coverage of their standard
 errors.
 """
@@ -18,13 +18,13 @@ import huxley_casadi as hc
 from huxley_casadi import energetics as en
 from huxley_casadi.errors import UserError
 from huxley_casadi.simulation import SimulationResult
-from problems import energetics as pe
+from huxley_casadi.problems import energetics as pe
 
 P = hc.Parameters.virtual_animal(1)
 FS = 2000.0                      # the recordings' sampling rate [Hz]
 SIM_OPTIONS: dict = {}
 #: truth costs: the article's animal 1 (Table 5) with c1, c2 scaled by 6, which puts the
-#: concentric 0.25 mm, 2 Hz condition near the measured 20 W/kg (EXPERIMENT.md)
+#: concentric 0.25 mm, 2 Hz condition near the measured 20 W/kg (docs/experiment.md)
 TRUTH = {"c1": 0.16 * 6, "c2": 0.031 * 6, "c3": 159.0}
 CONDITIONS = [(0.25e-3, 2.0), (0.50e-3, 2.0), (0.25e-3, 3.0)]
 
@@ -243,7 +243,7 @@ def test_blebbistatin_features(lab):
         assert f.j1 == 0.0 and f.j2 == 0.0
         assert np.max(np.abs(res.j1)) == 0.0 and np.max(np.abs(res.j2)) == 0.0
         assert np.max(np.abs(res.f_ce)) < 1e-12 * P.F_max
-        # F_SEE = F_PEE + F_reg: the regularising spring is below 1e-5 F_max (MODEL.md §6)
+        # F_SEE = F_PEE + F_reg: the regularising spring is below 1e-5 F_max (docs/model.md §6)
         assert np.max(np.abs(res.force - res.f_pee)) < 1e-5 * P.F_max
         # purely elastic: the loop encloses (next to) nothing
         assert abs(f.work) < 1e-3 * lab["by_name"]["con_0.25mm_2Hz"].work

@@ -1,7 +1,7 @@
-"""The energetics command line (issue 5): ``scripts/fit_energetics.py`` and
+"""The energetics command line: ``scripts/fit_energetics.py`` and
 ``huxley-casadi energetics`` end to end on one animal of the shipped virtual lab, the
 tables and figures they write, ``--collect``, ``--help``, and bad input (one-line errors,
-exit code 1; solver failure, exit code 2).
+exit code 1; solver failure, exit code 3).
 
 The subset: the first animal of ``data/virtual_lab.h5`` with one force–length trial (the
 file checker wants one) and five metabolic trials — concentric and eccentric 0.25 mm, 2 Hz,
@@ -21,8 +21,9 @@ import numpy as np
 import pytest
 
 from huxley_casadi import cli, energetics as en
-from huxley_casadi import energetics_figures as figs
-from huxley_casadi import energetics_report as rep
+from huxley_casadi.errors import EXIT_SOLVER_FAILURE
+from huxley_casadi.reporting import energetics_figures as figs
+from huxley_casadi.reporting import energetics_tables as rep
 from huxley_casadi.io import Animal, load_animals, read_provenance, write_animals
 from huxley_casadi.parameters import DYNAMIC, STATIC
 from huxley_casadi.simulation import SimulationError
@@ -207,7 +208,7 @@ def test_bad_input(lab, capsys):
 
 
 def test_solver_failure_exit_code(lab, monkeypatch, capsys):
-    from problems import energetics as pe
+    from huxley_casadi.problems import energetics as pe
 
     def fail(*a, **k):
         raise SimulationError("trial 'x': Newton did not converge (status 3)")
@@ -215,10 +216,12 @@ def test_solver_failure_exit_code(lab, monkeypatch, capsys):
     monkeypatch.setattr(pe, "simulate_first_cycle", fail)
     argv = ["--data", str(lab["sub"]), "--animal", str(lab["id"]), "--truth", "--out",
             str(lab["dir"] / "fail")]
-    assert cli.main(["energetics"] + argv) == 2
+    assert cli.main(["energetics"] + argv) == EXIT_SOLVER_FAILURE == 3
     assert "solver failure" in _error_line(capsys)
+    # the script's entry point (scripts/fit_energetics.py): the same exit code
     from huxley_casadi.commands import energetics as cmd
-    assert cmd.main(argv) == 2
+    from huxley_casadi.commands.common import script_main
+    assert script_main(cmd, "fit_energetics.py", argv) == EXIT_SOLVER_FAILURE
     assert "Newton did not converge" in _error_line(capsys)
 
 

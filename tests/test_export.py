@@ -498,9 +498,9 @@ def test_bad_parameter_files_are_one_line_errors(tmp_path, capsys, content, fiel
     assert rc == 1 and len(err.strip().splitlines()) == 1 and str(bad) in err
 
 
-def test_cli_export_animal_and_params(tmp_path, capsys):
+def test_cli_export_virtual_and_params(tmp_path, capsys):
     out = tmp_path / "a2"
-    rc = main(["export", "--animal", "2", "--dxi", "0.25", "--no-compile", "--out", str(out)])
+    rc = main(["export", "--virtual", "2", "--dxi", "0.25", "--no-compile", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert f"{N} points" in text            # the default extent at dxi = 0.25
@@ -519,7 +519,7 @@ def test_cli_export_animal_and_params(tmp_path, capsys):
     g = ca.Function.load(str(out2 / "copy" / "huxley_copy_alg.casadi"))
     assert g.name_in() == list(ex.INPUTS[:-1])
     capsys.readouterr()
-    for argv in (["--animal", "12"], ["--animal", "1", "--dxi", "-1"],
-                 ["--animal", "1", "--name", "not-a-c-name"]):
+    for argv in (["--virtual", "12"], ["--virtual", "1", "--dxi", "-1"],
+                 ["--virtual", "1", "--name", "not-a-c-name"]):
         rc = main(["export", *argv, "--no-compile", "--out", str(tmp_path / "x")])
         assert rc == 1 and len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -13,28 +13,34 @@ import numpy as np
 import pytest
 
 import huxley_casadi as hc
-from huxley_casadi import identification as idf
+from huxley_casadi import estimation as est
+from huxley_casadi import records
 from huxley_casadi.cost import Eqn14Residual, JointResidual, WindowResidual
 from huxley_casadi.errors import SolverFailure
+from huxley_casadi.estimation import callbacks, fitting, multistart, options
+from huxley_casadi.estimation import problem as est_problem
+from huxley_casadi.grid import DEFAULT_DXI
 from huxley_casadi.simulation import SimulationError
-from problems import dynamic as dynamic_problem
-from problems import joint as joint_problem
-from problems import static as static_problem
+from huxley_casadi.problems import dynamic as dynamic_problem
+from huxley_casadi.problems import procedure
+from huxley_casadi.problems.settings import IdentifySettings
+from huxley_casadi.problems import joint as joint_problem
+from huxley_casadi.problems import static as static_problem
 
 from conftest import COARSE_DXI, isometric_trial, sinusoid_trial
 
 ROOT = Path(__file__).resolve().parents[1]
-NOISE = 0.003          # force noise SD as a fraction of F_max (EXPERIMENT.md)
+NOISE = 0.003          # force noise SD as a fraction of F_max (docs/experiment.md)
 
 
-def _measured(P, trials, noise=0.0, seed=0, kind=None, dxi=idf.DEFAULT_DXI):
+def _measured(P, trials, noise=0.0, seed=0, kind=None, dxi=DEFAULT_DXI):
     """The trials with forces simulated with P (on the grid of spacing ``dxi``), plus
     seeded white noise of noise·F_max; isometric trials get their offset from l_MTC,opt in
     ``meta`` (as recordings have)."""
     rng = np.random.default_rng(seed)
     out = []
     for tr in trials:
-        F = idf.simulator(tr, "collocation", P.pulse_width, dxi).run(P).force
+        F = est.simulator(tr, "collocation", P.pulse_width, dxi).run(P).force
         F = F + rng.normal(0.0, noise * P.F_max, F.size) if noise else F
         meta = dict(tr.meta)
         if np.ptp(tr.l_mtc) == 0:
@@ -71,12 +77,12 @@ def near_truth_fit(truth, dyn_problem):
     """One start 15–25 % off the truth, on noise-free data."""
     z_true = dyn_problem.space.to_z({n: getattr(truth, n) for n in hc.DYNAMIC})
     z0 = z_true + np.log([1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
-    return idf.fit(dyn_problem, z0[None, :]), z_true
+    return est.fit(dyn_problem, z0[None, :]), z_true
 
 
 # -- scaling and starts ----------------------------------------------------------------------
 def test_parameter_space_round_trip_and_log_scaling():
-    sp = idf.ParameterSpace.from_bounds(idf.DYNAMIC_BOUNDS)
+    sp = est.ParameterSpace.from_bounds(est.DYNAMIC_BOUNDS)
     v = dict(f1=340.0, g2=1.6e4, g3=530.0, tau_act=0.036, tau_deact=0.079, kappa=0.26)
     z = sp.to_z(v)
     assert np.allclose(z, np.log(list(v.values())))
@@ -86,20 +92,20 @@ def test_parameter_space_round_trip_and_log_scaling():
     assert sp.at_bound(v) == []
     assert sp.at_bound({**v, "kappa": 2.0}) == ["kappa"]
     with pytest.raises(ValueError, match="log scaling"):
-        idf.ParameterSpace(("f1",), (0.0,), (1.0,), ("log",))
+        est.ParameterSpace(("f1",), (0.0,), (1.0,), ("log",))
     with pytest.raises(ValueError, match="unknown parameter"):
-        idf.ParameterSpace(("f9",), (1.0,), (2.0,), ("log",))
+        est.ParameterSpace(("f9",), (1.0,), (2.0,), ("log",))
 
 
 @pytest.mark.parametrize("method", ["sobol", "lhs"])
 def test_starts_are_seeded_and_inside_the_box(method):
-    sp = idf.ParameterSpace.from_bounds(idf.DYNAMIC_BOUNDS)
-    a = idf.sample_starts(sp, 5, seed=7, method=method, box=idf.DYNAMIC_START_BOX)
-    b = idf.sample_starts(sp, 5, seed=7, method=method, box=idf.DYNAMIC_START_BOX)
-    c = idf.sample_starts(sp, 5, seed=8, method=method, box=idf.DYNAMIC_START_BOX)
+    sp = est.ParameterSpace.from_bounds(est.DYNAMIC_BOUNDS)
+    a = est.sample_starts(sp, 5, seed=7, method=method, box=est.DYNAMIC_START_BOX)
+    b = est.sample_starts(sp, 5, seed=7, method=method, box=est.DYNAMIC_START_BOX)
+    c = est.sample_starts(sp, 5, seed=8, method=method, box=est.DYNAMIC_START_BOX)
     assert a.shape == (5, 6) and np.array_equal(a, b) and not np.allclose(a, c)
-    lo = sp.to_z({k: v[0] for k, v in idf.DYNAMIC_START_BOX.items()})
-    hi = sp.to_z({k: v[1] for k, v in idf.DYNAMIC_START_BOX.items()})
+    lo = sp.to_z({k: v[0] for k, v in est.DYNAMIC_START_BOX.items()})
+    hi = sp.to_z({k: v[1] for k, v in est.DYNAMIC_START_BOX.items()})
     assert np.all(a >= lo) and np.all(a <= hi)
     # quasi-random: every coordinate's 5 points are spread over the box, not clumped
     u = (a - lo) / (hi - lo)
@@ -109,7 +115,7 @@ def test_starts_are_seeded_and_inside_the_box(method):
 # -- the NLP -----------------------------------------------------------------------------------
 def _check_gradient(pb, z, h):
     """Jᵀr of the evaluator at z against central differences of ½‖r‖² (plain runs)."""
-    ev = idf.Evaluator(pb)
+    ev = est.Evaluator(pb)
     e = ev(z)
     assert e.ok and not e.fd_trials
     g = e.J.T @ e.r
@@ -166,7 +172,7 @@ def test_static_fit_with_full_model_recovers_f_max_despite_unfused_plateau(truth
     pb = static_problem.prepare(data, 6.0e-3, P, animal="test")
     z0 = pb.space.to_z({"F_max": 1.1 * P.F_max, "l_ce_opt": 1.02 * P.l_ce_opt,
                         "l_see_slack": 0.95 * P.l_see_slack, "eps_pee": 0.7})
-    res = idf.fit(pb, z0[None, :])
+    res = est.fit(pb, z0[None, :])
     assert res.starts[0].success
     assert res.rmse < 1e-6                                   # % of F_ref; noise-free data
     for n in hc.STATIC:
@@ -190,7 +196,7 @@ def test_dynamic_fit_with_free_f_max_recovers_it_from_a_biased_static_estimate(t
     assert "+ F_max" in pb.label
     z0 = pb.space.to_z({**{n: getattr(truth, n) for n in hc.DYNAMIC}, "F_max": base.F_max})
     z0[:6] += np.log([1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
-    res = idf.fit(pb, z0[None, :])
+    res = est.fit(pb, z0[None, :])
     assert res.starts[0].accepted
     assert res.rmse < 1e-4
     for n in hc.DYNAMIC + ("F_max",):
@@ -249,9 +255,9 @@ def test_joint_gradient_matches_central_differences(truth, dyn_trials, fl_trials
     z = pb.space.to_z({n: getattr(truth, n) for n in joint_problem.NAMES}) + np.log(
         [1.1, 0.9, 1.1, 1.05, 0.95, 1.1, 1.02, 0.99, 1.03, 1.1])
     # h = 1e-6, not 1e-5: the eccentric cycle's force is strongly curved in l_CE,opt on
-    # the scale of a bond-length cell (the discretisation ripple, identification.py); its
+    # the scale of a bond-length cell (the discretisation ripple, estimation/options.py); its
     # central-difference error falls as h² (0.33, 3.8e-3, 3.8e-5 of the column's largest
-    # entry at h = 1e-4, 1e-5, 1e-6; measured 2026-12-16), so 1e-5 is still truncation.
+    # entry at h = 1e-4, 1e-5, 1e-6), so 1e-5 is still truncation.
     _check_gradient(pb, z, h=1e-6)
 
 
@@ -267,7 +273,7 @@ def test_joint_fit_recovers_every_parameter_from_the_alternations_bias(truth, dy
     base = T.replace(**{n: f * getattr(T, n) for n, f in off.items()})
     base = base.replace(l_pee_slack=base.l_ce_opt)
     pb = joint_problem.prepare(dyn_trials + fl_trials, 6.0e-3, base, animal="test")
-    res = idf.fit(pb, joint_problem.starts(pb))
+    res = est.fit(pb, joint_problem.starts(pb))
     assert res.starts[0].accepted, res.starts[0].status
     for n in joint_problem.NAMES:
         assert res.values[n] == pytest.approx(getattr(T, n), rel=2e-3), n
@@ -278,7 +284,7 @@ def test_joint_fit_recovers_every_parameter_from_the_alternations_bias(truth, dy
 
 
 class _FakeFit:
-    """Stands in for identification.fit in the round logic of identify_animal: records
+    """Stands in for estimation.fit in the round logic of identify_animal: records
     each problem and returns prescribed values."""
 
     def __init__(self, static_answers, dynamic_answers):
@@ -294,12 +300,12 @@ class _FakeFit:
         params = problem.base.replace(**vals)
         if "l_ce_opt" in vals:
             params = params.replace(l_pee_slack=params.l_ce_opt)
-        st = idf.StartResult(index=0, start={}, values=vals, cost=0.0, rmse=0.1,
+        st = est.StartResult(index=0, start={}, values=vals, cost=0.0, rmse=0.1,
                              status="Solve_Succeeded", success=True, accepted=True,
                              flagged=False, iterations=1, n_eval=1, n_failed_eval=0, n_fd=0,
                              wall_time=0.0, eval_time=0.0, sim_time=0.0)
         parts = dict(dynamic=0.1, static=0.01) if hasattr(problem.residual, "part_rmse") else {}
-        return idf.FitResult(label=problem.label, names=list(names), values=vals, params=params,
+        return est.FitResult(label=problem.label, names=list(names), values=vals, params=params,
                              rmse=0.1, best_index=0, starts=[st], identifiability=None,
                              per_trial_rmse={}, max_residual=0.0, at_bound=[], wall_time=0.0,
                              part_rmse=parts)
@@ -316,6 +322,18 @@ def _fl_stub(P):
     return out
 
 
+#: the defaults ``identify_animal`` had before its options became IdentifySettings; the
+#: round-logic tests below were written against them, so they state them explicitly
+_OLD_DEFAULTS = dict(static_starts=4, samples_per_step=1, joint=False, refine_solver="ipopt",
+                     joint_single_pass=False, workers=1)
+
+
+def _identify(trials, fibre_length_rest, *, animal, **kw):
+    """procedure.identify_animal with the old defaults, ``kw`` overriding them."""
+    return procedure.identify_animal(trials, fibre_length_rest,
+                                     IdentifySettings(**{**_OLD_DEFAULTS, **kw}), animal=animal)
+
+
 def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch, truth, dyn_trials):
     T = truth
     geo = {n: getattr(T, n) for n in ("l_ce_opt", "l_see_slack", "eps_pee")}
@@ -323,9 +341,9 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
     fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max},    # prior dynamics
                                        {**geo, "F_max": T.F_max}],          # agrees: stop
                     dynamic_answers=[{**dyn_true, "F_max": T.F_max}])
-    monkeypatch.setattr(dynamic_problem, "fit", fake)
-    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                        max_rounds=4, joint=False)
+    monkeypatch.setattr(procedure, "fit", fake)
+    r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                  max_rounds=4, joint=False)
     labels = [c[0] for c in fake.calls]
     assert labels == ["animal t static, round 1", "animal t dynamic + F_max, round 1",
                       "animal t static, round 2"]
@@ -341,9 +359,9 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
                                        {**geo, "F_max": 1.01 * T.F_max},
                                        {**geo, "F_max": 1.01 * T.F_max}],
                     dynamic_answers=[{**dyn_true, "F_max": T.F_max}, dyn_true])
-    monkeypatch.setattr(dynamic_problem, "fit", fake)
-    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                        max_rounds=4, joint=False)
+    monkeypatch.setattr(procedure, "fit", fake)
+    r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                  max_rounds=4, joint=False)
     assert [c[1] for c in fake.calls if "dynamic" in c[0]] == [hc.DYNAMIC + ("F_max",), hc.DYNAMIC]
     assert r.rounds[2]["max_rel_change"] == pytest.approx(0.01)
     assert len(fake.calls) == 5 and r.params.F_max == pytest.approx(1.01 * T.F_max)
@@ -352,8 +370,8 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
     for kw in (dict(max_rounds=1), dict(max_rounds=2, free_F_max=False, joint=False)):
         fake = _FakeFit(static_answers=[{**geo, "F_max": T.F_max}] * 2,
                         dynamic_answers=[dyn_true] * 2)
-        monkeypatch.setattr(dynamic_problem, "fit", fake)
-        r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t", **kw)
+        monkeypatch.setattr(procedure, "fit", fake)
+        r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t", **kw)
         assert all(c[1] == hc.DYNAMIC for c in fake.calls if "dynamic" in c[0]), kw
         assert not r.options["free_F_max"]
         assert not any("joint" in c[0] for c in fake.calls) and r.joint is None
@@ -372,10 +390,10 @@ def test_rounds_end_with_the_joint_fit_from_the_alternation(monkeypatch, truth, 
     final = {**{n: getattr(T, n) for n in hc.DYNAMIC + hc.STATIC}}
     fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
                     dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, first, final])
-    monkeypatch.setattr(dynamic_problem, "fit", fake)
-    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                        max_rounds=4, joint=True)
-    fine = dynamic_problem.DEFAULT_DXI / 2
+    monkeypatch.setattr(procedure, "fit", fake)
+    r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                  max_rounds=4, joint=True)
+    fine = DEFAULT_DXI / 2
     assert [c[0] for c in fake.calls] == ["animal t static, round 1",
                                          "animal t dynamic + F_max, round 1",
                                          "animal t static, round 2", "animal t joint",
@@ -386,7 +404,7 @@ def test_rounds_end_with_the_joint_fit_from_the_alternation(monkeypatch, truth, 
         assert start[n] == pytest.approx(v, rel=1e-12), n
     # the refinement: half the spacing, its own checkpoint key, from the first pass's optimum
     p1, p2 = fake.problems[3], fake.problems[4]
-    assert p1.dxi == dynamic_problem.DEFAULT_DXI and p2.dxi == pytest.approx(fine) == 0.025
+    assert p1.dxi == DEFAULT_DXI and p2.dxi == pytest.approx(fine) == 0.025
     assert p1.key != p2.key
     assert p2.base.F_max == p1.base.F_max          # the same normalisation of the residual
     # a polish from an optimum: a small fixed barrier, the start not pushed off the bounds
@@ -413,9 +431,9 @@ def test_rounds_end_with_the_joint_fit_from_the_alternation(monkeypatch, truth, 
     # joint_dxi=None: the first pass only (its values are reported)
     fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
                     dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, first])
-    monkeypatch.setattr(dynamic_problem, "fit", fake)
-    r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                        max_rounds=4, joint=True, joint_dxi=None)
+    monkeypatch.setattr(procedure, "fit", fake)
+    r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                  max_rounds=4, joint=True, joint_dxi=None)
     assert fake.calls[-1][0] == "animal t joint" and "joint_dxi" not in r.options
     assert r.params.f1 == pytest.approx(first["f1"], rel=1e-12)
 
@@ -433,9 +451,9 @@ def test_the_joint_fits_second_pass_runs_with_the_refinement_solver(monkeypatch,
     def run(**kw):
         fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
                         dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, first, final])
-        monkeypatch.setattr(dynamic_problem, "fit", fake)
-        r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                            max_rounds=4, joint=True, **kw)
+        monkeypatch.setattr(procedure, "fit", fake)
+        r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                      max_rounds=4, joint=True, **kw)
         return fake, r
 
     fake, r = run(refine_solver="trf")
@@ -460,10 +478,9 @@ def test_the_joint_fit_in_one_pass_on_the_refined_grid(monkeypatch, truth, dyn_t
     def run(**kw):
         fake = _FakeFit(static_answers=[{**geo, "F_max": 1.08 * T.F_max}, r2],
                         dynamic_answers=[{**dyn_r1, "F_max": T.F_max}, final])
-        monkeypatch.setattr(dynamic_problem, "fit", fake)
-        r = dynamic_problem.identify_animal(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
-                                            max_rounds=4, joint=True, joint_single_pass=True,
-                                            **kw)
+        monkeypatch.setattr(procedure, "fit", fake)
+        r = _identify(_fl_stub(T) + dyn_trials, T.l_ce_opt, animal="t",
+                      max_rounds=4, joint=True, joint_single_pass=True, **kw)
         return fake, r
 
     fake, r = run(joint_dxi=0.0375, refine_solver="trf")
@@ -499,12 +516,12 @@ def test_problem_grid_spacing_reaches_the_simulators(monkeypatch, truth, dyn_tri
         def __init__(self, trial, method, **kw):
             self.trial, self.dxi = trial, kw["dxi"]
 
-    monkeypatch.setattr(idf, "Simulator", Recorder)
-    monkeypatch.setattr(idf, "_SIMULATORS", {})
-    assert [s.dxi for s in idf.Evaluator(pb).sims] == [0.05] * 2
-    ev = idf.Evaluator(fine)
+    monkeypatch.setattr(est_problem, "Simulator", Recorder)
+    monkeypatch.setattr(est_problem, "_SIMULATORS", {})
+    assert [s.dxi for s in est.Evaluator(pb).sims] == [0.05] * 2
+    ev = est.Evaluator(fine)
     assert [s.dxi for s in ev.sims] == [0.025] * 2 and ev.sims[0].trial is dyn_trials[0]
-    assert idf.simulator(dyn_trials[0], "collocation", truth.pulse_width) is not ev.sims[0]
+    assert est.simulator(dyn_trials[0], "collocation", truth.pulse_width) is not ev.sims[0]
     with pytest.raises(ValueError, match="animal test joint.*dxi = -0.1"):
         joint_problem.prepare(dyn_trials[:1] + fl_trials[:1], 6.0e-3, truth, animal="test", dxi=-0.1)
 
@@ -532,7 +549,7 @@ def _failing_above(monkeypatch, f1_max):
 
 def test_the_stall_test_stops_on_a_flat_cost_only():
     seen = []
-    it = idf._Iteration("stall_test", 2, lambda k, f: seen.append(k), stall=(3, 1e-4, 1e-9))
+    it = callbacks._Iteration("stall_test", 2, lambda k, f: seen.append(k), stall=(3, 1e-4, 1e-9))
     steady = [1.0, 0.5, 0.25, 0.125, 0.0625]          # halving: never stalled
     assert [it.eval([None, f])[0] for f in steady] == [0] * 5 and not it.stalled
     flat = [0.0625 * (1 - 1e-5 * k) for k in (1, 2, 3)]   # three iterations gaining 3e-5
@@ -540,23 +557,23 @@ def test_the_stall_test_stops_on_a_flat_cost_only():
     assert seen == list(range(8))
     # a tiny cost that still halves is progress in relative terms, but not above ATOL
     small = [1e-8 / 2 ** k for k in range(6)]
-    it_r = idf._Iteration("stall_rel", 2, lambda k, f: None, stall=(3, 1e-4, 0.0))
+    it_r = callbacks._Iteration("stall_rel", 2, lambda k, f: None, stall=(3, 1e-4, 0.0))
     assert [it_r.eval([None, f])[0] for f in small] == [0] * 6
-    it_a = idf._Iteration("stall_abs", 2, lambda k, f: None, stall=(3, 1e-4, 1e-8))
+    it_a = callbacks._Iteration("stall_abs", 2, lambda k, f: None, stall=(3, 1e-4, 1e-8))
     assert [it_a.eval([None, f])[0] for f in small] == [0, 0, 0, 1, 1, 1]
     # no progress, but the last iterate is worse than the one before the window: go on
-    it_up = idf._Iteration("stall_up", 2, lambda k, f: None, stall=(3, 1e-4, 0.0))
+    it_up = callbacks._Iteration("stall_up", 2, lambda k, f: None, stall=(3, 1e-4, 0.0))
     assert [it_up.eval([None, f])[0] for f in (1.0, 1.0, 1.0, 1.5, 1.0)] == [0, 0, 0, 0, 1]
     # without the test, a flat cost never stops
-    it2 = idf._Iteration("stall_off", 2, lambda k, f: None, stall=None)
+    it2 = callbacks._Iteration("stall_off", 2, lambda k, f: None, stall=None)
     assert all(it2.eval([None, 1.0])[0] == 0 for _ in range(10))
 
 
 def test_a_stalled_start_is_accepted_flagged_and_says_why(monkeypatch, dyn_problem, near_truth_fit):
-    monkeypatch.setattr(idf, "STALL_RTOL", 2.0)       # any cost "stalls": stop after the window
-    monkeypatch.setattr(idf, "STALL_WINDOW", 2)
+    monkeypatch.setattr(options, "STALL_RTOL", 2.0)       # any cost "stalls": stop after the window
+    monkeypatch.setattr(options, "STALL_WINDOW", 2)
     z0 = near_truth_fit[1] + np.log([1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
-    r = idf.solve_start(dyn_problem, z0)
+    r = est.solve_start(dyn_problem, z0)
     assert r.status == "Stalled_Cost" and r.accepted and r.flagged and not r.success
     assert r.iterations == 2 and "over the last 2 iterations" in r.message
     assert np.isfinite(r.cost)
@@ -570,8 +587,8 @@ def test_trf_polish_recovers_the_truth_and_reports_its_status(dyn_problem, near_
     pb = dataclasses.replace(dyn_problem, solver="trf")
     assert pb.key != dyn_problem.key
     z0 = z_true + np.log([1.05, 0.95, 1.05, 0.95, 1.05, 1.05])
-    r = idf.solve_start(pb, z0)
-    assert r.status in idf.SUCCESS and r.success and not r.flagged, (r.status, r.message)
+    r = est.solve_start(pb, z0)
+    assert r.status in est.SUCCESS and r.success and not r.flagged, (r.status, r.message)
     assert r.rmse < 1e-4
     for n in hc.DYNAMIC:
         assert r.values[n] == pytest.approx(getattr(truth, n), rel=1e-3), n
@@ -587,7 +604,7 @@ def test_a_trf_start_that_cannot_be_simulated_fails_without_raising(monkeypatch,
     _failing_above(monkeypatch, 1000.0)
     z0 = near_truth_fit[1].copy()
     z0[0] = np.log(3000.0)                     # every simulation fails here
-    r = idf.solve_start(dataclasses.replace(dyn_problem, solver="trf"), z0)
+    r = est.solve_start(dataclasses.replace(dyn_problem, solver="trf"), z0)
     assert r.failed and not r.accepted and r.status == "Error_In_Evaluation"
     assert "injected failure" in r.message and math.isnan(r.cost)
 
@@ -599,22 +616,22 @@ def test_a_failed_start_is_reported_and_does_not_spoil_the_result(monkeypatch, t
     z_ok = z_true + np.log([1.05, 0.95, 1.05, 0.95, 1.05, 1.05])
     z_bad = z_ok.copy()
     z_bad[0] = np.log(3000.0)                  # starts where every simulation fails
-    res = idf.fit(dyn_problem, np.array([z_bad, z_ok]))
+    res = est.fit(dyn_problem, np.array([z_bad, z_ok]))
     bad, good = res.starts
     assert bad.failed and not bad.accepted and bad.status != "Solve_Succeeded"
     assert "injected failure" in bad.message
     assert good.success and res.best_index == 1 and res.n_failed == 1
     assert res.values["f1"] == pytest.approx(truth.f1, rel=1e-3)
     with pytest.raises(SolverFailure, match="no start converged"):
-        idf.best_start([bad])
+        est.best_start([bad])
 
 
 def test_resume_from_checkpoint_after_ctrl_c(tmp_path, monkeypatch, dyn_problem, near_truth_fit):
     z_true = near_truth_fit[1]
-    dyn_problem = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 3}})
+    dyn_problem = est.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 3}})
     starts = np.array([z_true + 0.05, z_true - 0.05, z_true + np.r_[0.05, -0.05, 0, 0, 0, 0]])
     path = tmp_path / "ckpt.json"
-    real = idf.solve_start
+    real = est.solve_start
     calls = []
 
     def interrupted_at_2(problem, z0, index=0, n_starts=1, **kw):
@@ -623,21 +640,21 @@ def test_resume_from_checkpoint_after_ctrl_c(tmp_path, monkeypatch, dyn_problem,
         calls.append(index)
         return real(problem, z0, index, n_starts, **kw)
 
-    monkeypatch.setattr(idf, "solve_start", interrupted_at_2)
+    monkeypatch.setattr(multistart, "solve_start", interrupted_at_2)
     with pytest.raises(KeyboardInterrupt):
-        idf.run_starts(dyn_problem, starts, checkpoint=idf.Checkpoint(path))
+        est.run_starts(dyn_problem, starts, checkpoint=est.Checkpoint(path))
     saved = json.loads(path.read_text())["problems"][dyn_problem.key]["starts"]
     assert sorted(saved) == ["0", "1"] and calls == [0, 1]
     # rerun: only start 3 is solved, the others come from the checkpoint unchanged
     calls.clear()
-    monkeypatch.setattr(idf, "solve_start", lambda *a, **k: (calls.append(a[2]), real(*a, **k))[1])
-    res = idf.run_starts(dyn_problem, starts, checkpoint=idf.Checkpoint(path))
+    monkeypatch.setattr(multistart, "solve_start", lambda *a, **k: (calls.append(a[2]), real(*a, **k))[1])
+    res = est.run_starts(dyn_problem, starts, checkpoint=est.Checkpoint(path))
     assert calls == [2]
     assert [r.index for r in res] == [0, 1, 2]
-    assert res[0].values == pytest.approx(idf.StartResult.from_dict(saved["0"]).values)
+    assert res[0].values == pytest.approx(est.StartResult.from_dict(saved["0"]).values)
     # a different problem (other data) does not pick up these starts
     other = dynamic_problem.prepare(dyn_problem.trials[:2], dyn_problem.base, animal="test")
-    assert idf.Checkpoint(path).finished(other, starts) == {}
+    assert est.Checkpoint(path).finished(other, starts) == {}
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "trf"])
@@ -651,7 +668,7 @@ def test_the_fit_summary_reuses_the_best_starts_last_jacobian(tmp_path, monkeypa
     pb = dataclasses.replace(dyn_problem, solver=solver)
     z0 = z_true + np.log([1.05, 0.95, 1.05, 0.95, 1.05, 1.05])
     phase, calls = ["starts"], []
-    real_evaluate, real_run_starts = idf.Evaluator._evaluate, idf.run_starts
+    real_evaluate, real_run_starts = est.Evaluator._evaluate, est.run_starts
 
     def evaluate(self, z, jacobian=True):
         calls.append((phase[0], jacobian))
@@ -662,16 +679,16 @@ def test_the_fit_summary_reuses_the_best_starts_last_jacobian(tmp_path, monkeypa
         phase[0] = "summary"
         return out
 
-    monkeypatch.setattr(idf.Evaluator, "_evaluate", evaluate)
-    monkeypatch.setattr(idf, "run_starts", run_starts)
+    monkeypatch.setattr(est.Evaluator, "_evaluate", evaluate)
+    monkeypatch.setattr(fitting, "run_starts", run_starts)
     ckpt = tmp_path / "ckpt.json"
-    res = idf.fit(pb, z0[None, :], checkpoint=idf.Checkpoint(ckpt))
+    res = est.fit(pb, z0[None, :], checkpoint=est.Checkpoint(ckpt))
     assert ("starts", True) in calls and ("summary", True) not in calls
     assert res.starts[0].final is None                  # not kept with the result
     assert "final" not in json.loads(ckpt.read_text())["problems"][pb.key]["starts"]["0"]
     # the same start from the checkpoint: the summary evaluates, and agrees
     phase[0], calls[:] = "starts", []
-    again = idf.fit(pb, z0[None, :], checkpoint=idf.Checkpoint(ckpt))
+    again = est.fit(pb, z0[None, :], checkpoint=est.Checkpoint(ckpt))
     assert calls == [("summary", True)]
     a, b = res.identifiability, again.identifiability
     assert np.all(np.isfinite(a.fim)) and a.n_obs == b.n_obs
@@ -683,12 +700,12 @@ def test_the_fit_summary_reuses_the_best_starts_last_jacobian(tmp_path, monkeypa
 def test_starts_in_spawned_processes_match_serial(dyn_problem, near_truth_fit):
     z_true = near_truth_fit[1]
     starts = np.array([z_true + 0.1, z_true - 0.1])
-    pb = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 2}})
-    par = idf.run_starts(pb, starts, workers=2)
+    pb = est.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 2}})
+    par = est.run_starts(pb, starts, workers=2)
     ser = []
     for i, z in enumerate(starts):      # fresh simulators, as in a new worker process
-        idf.clear_simulators()
-        ser.append(idf.solve_start(pb, z, i, 2))
+        est.clear_simulators()
+        ser.append(est.solve_start(pb, z, i, 2))
     for a, b in zip(par, ser):
         assert a.status == b.status and a.iterations == b.iterations
         assert a.cost == pytest.approx(b.cost, rel=1e-10)
@@ -697,12 +714,12 @@ def test_starts_in_spawned_processes_match_serial(dyn_problem, near_truth_fit):
 def test_starts_on_a_dask_local_cluster(dyn_problem, near_truth_fit):
     distributed = pytest.importorskip("dask.distributed")
     z_true = near_truth_fit[1]
-    pb = idf.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 2}})
+    pb = est.LeastSquaresProblem(**{**dyn_problem.__dict__, "ipopt": {"max_iter": 2}})
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        res = idf.run_starts(pb, (z_true + 0.1)[None, :], scheduler=cluster.scheduler_address)
-    idf.clear_simulators()
-    ser = idf.solve_start(pb, z_true + 0.1, 0, 1)
+        res = est.run_starts(pb, (z_true + 0.1)[None, :], scheduler=cluster.scheduler_address)
+    est.clear_simulators()
+    ser = est.solve_start(pb, z_true + 0.1, 0, 1)
     assert res[0].iterations == ser.iterations and res[0].cost == pytest.approx(ser.cost, rel=1e-10)
 
 
@@ -714,7 +731,7 @@ def test_identifiability_of_a_linear_model_and_its_weak_direction():
     A = np.column_stack([np.ones(m), x, x + 1e-3 * np.sin(40 * x)])   # columns 2, 3 nearly equal
     sigma = 0.01
     r = rng.normal(0.0, sigma, m)
-    idn = idf.identifiability(A, r, ["a", "b", "c"])
+    idn = est.identifiability(A, r, ["a", "b", "c"])
     s2 = r @ r / (m - 3)
     cov = s2 * np.linalg.inv(A.T @ A)
     assert np.allclose(idn.cov, cov, rtol=1e-6)
@@ -727,7 +744,7 @@ def test_identifiability_of_a_linear_model_and_its_weak_direction():
     assert "b" in weak[0]["combination"] and "c" in weak[0]["combination"]
     # weighted rows: with row_scale the noise σ is recovered in force units
     s = np.linspace(1, 3, m)
-    idn_w = idf.identifiability(A * s[:, None], r * s, ["a", "b", "c"], row_scale=s)
+    idn_w = est.identifiability(A * s[:, None], r * s, ["a", "b", "c"], row_scale=s)
     assert idn_w.sigma == pytest.approx(np.sqrt(s2), rel=1e-12)
 
 
@@ -784,7 +801,7 @@ def test_crossvalidate_script(tmp_path, tiny_recording):
     """Truth parameters as the 'fits': each animal's own dynamics predict its data best."""
     for k in (1, 2):
         P = hc.Parameters.virtual_animal(k)
-        idf.write_json(tmp_path / f"animal_{k}.json", {"animal": k, "parameters": P.to_dict()})
+        records.write_json(tmp_path / f"animal_{k}.json", {"animal": k, "parameters": P.to_dict()})
     p = subprocess.run([sys.executable, str(ROOT / "scripts" / "crossvalidate.py"), "--data",
                         str(tiny_recording), "--results", str(tmp_path), "--workers", "1"],
                        capture_output=True, text=True, cwd=ROOT, timeout=600)

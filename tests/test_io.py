@@ -100,7 +100,7 @@ def test_no_overwrite_without_force(good):
 
 
 def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
-    import huxley_casadi.io as io
+    from huxley_casadi.io import writing
 
     calls = []
 
@@ -110,8 +110,8 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(g, a)
 
-    real = io._write_animal
-    monkeypatch.setattr(io, "_write_animal", boom)
+    real = writing._write_animal
+    monkeypatch.setattr(writing, "_write_animal", boom)
     target = tmp_path / "lab.h5"
     with pytest.raises(KeyboardInterrupt):
         write_animals(target, [make_animal(1), make_animal(2)])
@@ -119,11 +119,11 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == []          # neither the target nor a temporary file
 
     # an existing file survives an interrupted overwrite unchanged
-    monkeypatch.setattr(io, "_write_animal", real)
+    monkeypatch.setattr(writing, "_write_animal", real)
     write_animals(target, [make_animal(4)])
     before = target.read_bytes()
     calls.clear()
-    monkeypatch.setattr(io, "_write_animal", boom)
+    monkeypatch.setattr(writing, "_write_animal", boom)
     with pytest.raises(KeyboardInterrupt):
         write_animals(target, [make_animal(1), make_animal(2)], force=True)
     assert target.read_bytes() == before and os.listdir(tmp_path) == ["lab.h5"]
@@ -296,12 +296,12 @@ def test_not_hdf5_and_missing_file(tmp_path):
 
 # -- command line ---------------------------------------------------------------------------
 def test_cli_check_exit_codes(good, capsys):
-    assert cli(["check", str(good)]) == 0
+    assert cli(["check", "--data", str(good)]) == 0
     assert "0 error(s), 0 warning(s)" in capsys.readouterr().out
     with h5py.File(good, "a") as f:
         _attr(_tr(MET), "p_met", None)(f)
         _attr("animals/2/trials/" + FL + "/force", "units", "mN")(f)
-    assert cli(["check", str(good)]) == 1
+    assert cli(["check", "--data", str(good)]) == 1
     out = capsys.readouterr().out
     assert f"animal 1: trial {MET!r}: field 'p_met'" in out
     assert f"animal 2: trial {FL!r}: field 'force'" in out and "2 error(s)" in out
@@ -309,11 +309,12 @@ def test_cli_check_exit_codes(good, capsys):
 
 def test_cli_plot(good, tmp_path, capsys):
     png = tmp_path / "sin.png"
-    assert cli(["plot", str(good), "--animal", "2", "--trial", SIN, "--out", str(png)]) == 0
+    assert cli(["plot", "--data", str(good), "--animal", "2", "--trial", SIN,
+                "--out", str(png)]) == 0
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
-    assert cli(["plot", str(good), "--animal", "2", "--trial", "nope",
+    assert cli(["plot", "--data", str(good), "--animal", "2", "--trial", "nope",
                 "--out", str(tmp_path / "n.png")]) == 1
     assert "no trial 'nope'" in capsys.readouterr().err
-    assert cli(["plot", str(good), "--animal", "7", "--trial", SIN]) == 1
+    assert cli(["plot", "--data", str(good), "--animal", "7", "--trial", SIN]) == 1
     assert not (tmp_path / "n.png").exists()

@@ -12,7 +12,7 @@ import pytest
 import huxley_casadi as hc
 from huxley_casadi import simulation
 from huxley_casadi.collocation import RadauStepper
-from huxley_casadi.identification import LeastSquaresProblem
+from huxley_casadi.estimation import LeastSquaresProblem
 from huxley_casadi.simulation import MAX_DRIFT, MERGE_FORCE_TOL
 
 from conftest import isometric_trial, sinusoid_trial
@@ -38,7 +38,7 @@ def test_two_samples_per_step_keep_the_force(pair):
     assert F2.shape == F1.shape and J2.shape == J1.shape
     # fast motion (4 Hz): where one step per sample already needs substeps, or two samples
     # would move the material points farther than MAX_DRIFT, steps stay short
-    n1, n2 = one.grid.size - 1, two._merge["n_steps"]
+    n1, n2 = one.grid.size - 1, two.backend.plan.steps["n_steps"]
     assert n2 < n1, (n1, n2)
     # the steps are checked against one step per sample at the first evaluation
     err = np.max(np.abs(F2 - F1)) / P1.F_max
@@ -52,7 +52,7 @@ def test_slow_motion_takes_about_half_the_steps():
     F2, _ = sim.sensitivities(P1)
     F1, _ = hc.Simulator(tr, jit=False).sensitivities(P1)
     n_samples = tr.t.size - 1
-    assert sim._merge["n_steps"] < 0.55 * n_samples
+    assert sim.backend.plan.steps["n_steps"] < 0.55 * n_samples
     assert np.max(np.abs(F2 - F1)) / P1.F_max <= MERGE_FORCE_TOL
 
 
@@ -90,11 +90,11 @@ def test_the_loop_layout_of_a_multisample_step_gives_the_unrolled_steps_numbers(
     assert isinstance(two.sens_stepper, LoopStepper) and two.sens_stepper.samples == 2
     theta = ("f1", "g2", "tau_act", "l_see_slack")
     n = 120
-    U, pv = two._merge["U"][:, :n], P1.to_vector()
+    U, pv = two.backend.plan.steps["U"][:, :n], P1.to_vector()
     assert np.sum(U[len(collocation.U_NAMES)] > 0) > n // 2      # most steps span two samples
     z0, g0 = two.initial_state(P1)
     X0 = two.stepper.initial_state(z0, g0, P1)
-    S0 = two._initial_sensitivity(P1, z0, theta)
+    S0 = two.backend.initial_sensitivity(P1, z0, theta)
     (Xa, Sa, ya), (Xb, Sb, yb) = _both_layouts(two.stepper, theta, X0, S0, U, pv, samples=2)
     names = list(two.sens_stepper.output_names)
     assert names[3] == "force1"
@@ -119,7 +119,7 @@ def test_the_loop_layout_of_a_plain_multisample_step_gives_the_unrolled_steps_nu
     from test_simulation import _plain_both_layouts
 
     *_, two, _ = pair
-    U, pv = two._merge["U"], P1.to_vector()              # the whole trial
+    U, pv = two.backend.plan.steps["U"], P1.to_vector()              # the whole trial
     z0, g0 = two.initial_state(P1)
     X0 = two.stepper.initial_state(z0, g0, P1)
     ((Xa, ya), (Xb, yb)), names = _plain_both_layouts(two.stepper, X0, U, pv, "force", 2)
@@ -134,7 +134,7 @@ def test_the_loop_layout_of_a_plain_multisample_step_gives_the_unrolled_steps_nu
 
 def test_multisample_steps_end_at_every_stimulus_edge_and_bound_the_drift(pair, ecc):
     *_, two, _ = pair
-    m = two._merge
+    m = two.backend.plan.steps
     U = m["U"]
     assert np.all(U[2] > 0)
     t_end = ecc.t[0] + np.cumsum(U[2])
@@ -159,16 +159,16 @@ def test_a_failed_multisample_step_is_split(monkeypatch):
     """Four samples per step at a tetanus onset: the step that does not converge is split
     into steps of one sample, and the pass succeeds. (The accuracy check is switched off:
     it would split steps too.)"""
-    monkeypatch.setattr(simulation, "MERGE_FORCE_TOL", np.inf)
+    monkeypatch.setattr(simulation.plan, "MERGE_FORCE_TOL", np.inf)
     tr = isometric_trial(P1, rate=10.0, train=0.2, rest=0.1, after=0.05)
     calls = []
-    split = hc.Simulator._split_steps
+    split = simulation.MergePlan.split
 
     def spy(self, bad):
         calls.append(int(bad.sum()))
         return split(self, bad)
 
-    monkeypatch.setattr(hc.Simulator, "_split_steps", spy)
+    monkeypatch.setattr(simulation.MergePlan, "split", spy)
     sim = hc.Simulator(tr, jit=False, samples_per_step=4)
     F4, _ = sim.sensitivities(P1)
     assert max(calls) > 0
@@ -187,7 +187,7 @@ def test_bad_samples_per_step_is_refused(ecc):
 
 
 def test_samples_per_step_enters_the_checkpoint_key_only_when_set(ecc):
-    from problems import dynamic
+    from huxley_casadi.problems import dynamic
 
     tr = hc.Trial(t=ecc.t, l_mtc=ecc.l_mtc, pulse_times=ecc.pulse_times, name="sin_x",
                   kind="sinusoid", force=np.zeros_like(ecc.t))
@@ -201,23 +201,24 @@ def test_samples_per_step_enters_the_checkpoint_key_only_when_set(ecc):
 
 @pytest.fixture
 def vm_simulators(monkeypatch):
-    """identification.simulator builds VM simulators (no compiled multi-sample step)."""
+    """estimation.simulator builds VM simulators (no compiled multi-sample step)."""
     from functools import partial
 
-    from huxley_casadi import identification as idf
+    from huxley_casadi import estimation
+    from huxley_casadi.estimation import problem
 
-    idf.clear_simulators()
-    monkeypatch.setattr(idf, "Simulator", partial(hc.Simulator, jit=False))
-    yield idf
-    idf.clear_simulators()
+    estimation.clear_simulators()
+    monkeypatch.setattr(problem, "Simulator", partial(hc.Simulator, jit=False))
+    yield estimation
+    estimation.clear_simulators()
 
 
 def test_fit_evaluations_use_one_discretisation(vm_simulators, ecc):
     """With several samples per step the cost IPOPT's line search sees is that of the
     multi-sample passes (not of plain runs), and the gradient is its derivative."""
-    from problems import dynamic
+    from huxley_casadi.problems import dynamic
 
-    idf = vm_simulators
+    est = vm_simulators
     F = hc.Simulator(ecc, jit=False).run(P1).force
     noisy = F + np.random.default_rng(3).normal(0.0, 0.003 * P1.F_max, F.size)
     tr = hc.Trial(t=ecc.t, l_mtc=ecc.l_mtc, pulse_times=ecc.pulse_times, force=noisy,
@@ -225,10 +226,10 @@ def test_fit_evaluations_use_one_discretisation(vm_simulators, ecc):
     pb = dynamic.prepare([tr], P1, animal="test", samples_per_step=2)
     z = pb.space.to_z({n: getattr(P1, n) for n in hc.DYNAMIC}) + np.log(
         [1.1, 0.9, 1.1, 1.05, 0.95, 1.1])
-    ev = idf.Evaluator(pb)
+    ev = est.Evaluator(pb)
     e = ev(z)
     assert e.ok and not e.fd_trials
-    fresh = idf.Evaluator(pb)
+    fresh = est.Evaluator(pb)
     assert np.array_equal(fresh(z, jacobian=False).r, e.r)
     assert fresh.stats["n_value"] == 0        # (it was a full evaluation)
     g = e.J.T @ e.r

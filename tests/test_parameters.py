@@ -24,7 +24,7 @@ def test_virtual_animals_carry_published_values(k):
     assert p.F_max == pytest.approx(fmax * 1e-3) and p.l_ce_opt == pytest.approx(lce * 1e-3)
     assert p.l_see_slack == pytest.approx(lsee * 1e-3) and p.eps_pee == epee
     assert p.c3 == lemaire2025.TABLE5[k][2]
-    # EXPERIMENT.md: bundle mass about 1 mg
+    # docs/experiment.md: bundle mass about 1 mg
     assert 0.5e-6 < p.mass < 2e-6
 
 
@@ -32,8 +32,14 @@ def test_replace_returns_modified_copy_and_vector_round_trip():
     p = hc.Parameters()
     q = p.replace(f1=500.0)
     assert q.f1 == 500.0 and p.f1 == 340.0
-    assert hc.Parameters.from_vector(q.to_vector()) == q
+    # the energetic costs default to unknown (None); the vector, which has no "unknown",
+    # holds 0.0 for them, and a set with known costs goes round exactly
+    assert (p.c1, p.c2, p.c3) == (None, None, None) and not p.costs_known
+    assert hc.Parameters.from_vector(q.to_vector()) == q.replace(c1=0.0, c2=0.0, c3=0.0)
+    k = q.replace(c1=1.0e3, c2=2.0e3, c3=40.0)
+    assert hc.Parameters.from_vector(k.to_vector()) == k
     assert hc.Parameters.from_dict(q.to_dict()) == q
+    assert hc.Parameters.from_dict(k.to_dict()) == k
 
 
 @pytest.mark.parametrize("change, word", [

@@ -10,9 +10,9 @@ from huxley_casadi.processes import run_in_processes
 
 
 def _workers_left(before, wait: float = 10.0) -> list:
-    """This test's worker processes still alive after up to ``wait`` s. (Once, of six
-    runs on 2026-12-18, a worker was still listed alive right after the call returned,
-    and not in the next five runs: the cause is not known; the wait bounds the lag.)"""
+    """This test's worker processes still alive after up to ``wait`` s. (A worker can
+    still be listed alive right after the call returned, rarely, for a reason not known:
+    the wait bounds the lag.)"""
     t_end = time.monotonic() + wait
     while True:
         left = [p for p in multiprocessing.active_children() if p not in before and p.is_alive()]

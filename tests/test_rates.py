@@ -1,4 +1,4 @@
-"""Rate functions, activation and passive elements (MODEL.md §2–5)."""
+"""Rate functions, activation and passive elements (docs/model.md §2–5)."""
 import casadi as ca
 import numpy as np
 import pytest
@@ -13,7 +13,7 @@ P = hc.Parameters.virtual_animal(1)
 def test_active_state_is_one_at_full_calcium_and_half_point():
     for kappa in (0.15, 0.26, 0.79):
         assert elements.active_state(1.0, kappa, 2.0) == pytest.approx(1.0, abs=1e-15)
-        # MODEL.md §4: q(κ) = (1 + κⁿ)/2
+        # docs/model.md §4: q(κ) = (1 + κⁿ)/2
         assert elements.active_state(kappa, kappa, 2.0) == pytest.approx((1 + kappa ** 2) / 2)
 
 
@@ -28,7 +28,7 @@ def test_rates_nonnegative(k):
 
 @pytest.mark.parametrize("x0", [-0.3, -0.05, 0.0, 0.02, 0.5, 0.97, 1.0, 1.04, 1.3, 2.5])
 def test_closed_form_equals_numerical_convolution(x0):
-    """f, g are the piecewise-linear rates convolved with N(0, σ²) (MODEL.md §5)."""
+    """f, g are the piecewise-linear rates convolved with N(0, σ²) (docs/model.md §5)."""
     s = P.sigma
     kern = lambda y: np.exp(-0.5 * (y / s) ** 2) / (s * np.sqrt(2 * np.pi))
     pts = [x0 - 0.0, x0 - 1.0]   # kinks of the shifted integrand at y = x0, x0 - 1
@@ -68,5 +68,5 @@ def test_springs_carry_f_max_at_their_strain():
     ls = elements.see_length(0.3 * p.F_max, p.F_max, p.l_see_slack, p.eps_see)
     assert elements.see_force(ls, p.F_max, p.l_see_slack, p.eps_see) == pytest.approx(0.3 * p.F_max)
     assert elements.f_isom(p.l_ce_opt, p.l_ce_opt, p.width) == 1.0
-    # regularising spring: below 1e-5 F_max in the operating range (MODEL.md §6)
+    # regularising spring: below 1e-5 F_max in the operating range (docs/model.md §6)
     assert abs(elements.reg_force(1.09 * p.l_ce_opt, p.F_max, p.l_ce_opt, p.eps_reg)) < 1e-5 * p.F_max

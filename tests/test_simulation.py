@@ -1,4 +1,4 @@
-"""Simulation of the DAE (MODEL.md §6) with both integrators."""
+"""Simulation of the DAE (docs/model.md §6) with both integrators."""
 import warnings
 
 import numpy as np
@@ -41,7 +41,7 @@ def test_the_edge_warning_fires_where_the_window_costs_force_accuracy():
     """Animal 5 (slow detachment, g3 = 130 s⁻¹) on its 3-Hz eccentric sinusoid: the
     default window [-1, 5.5] h holds the force within 5.5e-5 F_max of a wider one and does
     not warn (it did with EDGE_TOL = 1e-5: attached fraction 1.7e-5 at its edge); the window
-    [-1, 4.5] h, 1e-3 F_max off (docs/grid_convergence.md), does."""
+    [-1, 4.5] h, 1e-3 F_max off (docs/numerics.md, grid convergence), does."""
     P = hc.Parameters.virtual_animal(5)
     tr = next(t for t in load_animals(SHIPPED)[5].trials if t.name == "sin_0.50mm_3Hz_ecc")
     runs = {}
@@ -74,7 +74,7 @@ def test_idas_and_collocation_agree(trials):
 
 
 def test_fused_tetanus_at_optimum_gives_f_max():
-    """Continuous stimulation: γ → 1, q → 1, l_CE → l_CE,opt, F_SEE → F_max (MODEL.md §4, §5)."""
+    """Continuous stimulation: γ → 1, q → 1, l_CE → l_CE,opt, F_SEE → F_max (docs/model.md §4, §5)."""
     t = np.arange(0, 1.6 + 1e-12, 1 / 2000.0)
     pulses = np.arange(0.1, 1.6, 0.004)         # 4-ms blocks back to back: stim = 1
     tr = hc.Trial(t=t, l_mtc=np.full_like(t, P1.l_mtc_opt), pulse_times=pulses, name="fused")
@@ -140,7 +140,7 @@ def test_fast_and_robust_newton_give_the_same_step(trials):
     sf = hc.Simulator(tr, newton="unrolled")
     fast = sf.run(P1)
     sr = hc.Simulator(tr, newton="rootfinder")
-    sr._set_substeps(sf.substeps)        # the same (adaptively refined) time grid
+    sr.backend.set_substeps(sf.substeps)  # the same (adaptively refined) time grid
     robust = sr.run(P1)
     assert np.array_equal(sr.substeps, sf.substeps)
     assert fast.stats["newton"] == "unrolled" and robust.stats["newton"] == "rootfinder"
@@ -172,7 +172,7 @@ def test_a_run_after_a_robust_fallback_tries_the_fast_stepper_again():
     """A trial that needed the robust stepper at some parameter values (here: another σ)
     is stepped by the fast one again at the next values it suits: the robust stepper runs
     in CasADi's virtual machine, and a fit whose far start needed it once paid that at
-    every later evaluation, with finite-difference gradients (a study's animal 4, 2026-12-20)."""
+    every later evaluation, with finite-difference gradients."""
     tr = sinusoid_trial(P1, 0.1e-3, 4.0, 4, "con", cycles=1)
     sim = hc.Simulator(tr)
     assert sim.run(P1.replace(sigma=0.06)).stats["newton"] == "rootfinder"
@@ -191,14 +191,14 @@ def test_simulator_reruns_without_rebuilding(trials):
 
 
 def test_chunked_trajectory_is_the_whole_trial_in_one_mapaccum(trials, monkeypatch):
-    """The compiled trajectory runs in chunks of CHUNK_STEPS steps (bounded buffers): the
+    """The compiled trajectory runs in chunks of steps.CHUNK_STEPS steps (bounded buffers): the
     forces and sensitivities must be those of one mapaccum over the trial, to the bit,
     including chunks that end mid-trial and a short last chunk."""
     from huxley_casadi import simulation
     tr = trials["ff150"]
 
     def run(chunk):
-        monkeypatch.setattr(simulation, "CHUNK_STEPS", chunk)
+        monkeypatch.setattr(simulation.steps, "CHUNK_STEPS", chunk)
         sim = hc.Simulator(tr)
         return sim.run(P1), sim.sensitivities(P1, hc.DYNAMIC), sim.grid.size - 1
 
@@ -208,6 +208,11 @@ def test_chunked_trajectory_is_the_whole_trial_in_one_mapaccum(trials, monkeypat
     assert chunked.force.tolist() == whole.force.tolist()
     assert chunked.l_ce.tolist() == whole.l_ce.tolist()
     assert f_c.tolist() == f_w.tolist() and J_c.tolist() == J_w.tolist()
+
+
+def test_an_unknown_step_layout_is_refused(trials):
+    with pytest.raises(ValueError, match="layout"):
+        hc.Simulator(trials["con"], layout="fused")
 
 
 def _largest_c_function(fun) -> int:
@@ -220,16 +225,14 @@ def _largest_c_function(fun) -> int:
 
 
 def test_split_sensitivity_step_equals_the_fused_one(trials, monkeypatch):
-    """In the unrolled layout (``simulation.STEP_LAYOUT = "unrolled"``), fine grids get
+    """In the unrolled layout (``Simulator(..., layout="unrolled")``), fine grids get
     the sensitivity step split into smaller functions (less compiler time and memory);
     forced onto the default grid, it must give the fused step's numbers over steps with
     stimulation, and its longest C function must be much shorter."""
-    from huxley_casadi import collocation, simulation
-    sim = hc.Simulator(trials["con"])
-    ls = sim.sens_stepper
-    st = simulation._stepper(ls.N, sim.dxi, sim.x_lo, ls.max_shift, "unrolled", "force",
-                             ls.iterations, ls.chord, 1, "unrolled")
-    assert type(st) is collocation.RadauStepper
+    from huxley_casadi import collocation
+    sim = hc.Simulator(trials["con"], layout="unrolled")
+    st = sim.sens_stepper
+    assert type(st) is collocation.RadauStepper and type(sim.stepper) is collocation.RadauStepper
     assert st.N <= collocation.SENS_FUSE_POINTS          # the default grid stays fused
     theta = ("f1", "g2", "tau_act", "kappa")             # two groups: 3 and 1 directions
     fused = st.sensitivity_step(theta)
@@ -237,7 +240,7 @@ def test_split_sensitivity_step_equals_the_fused_one(trials, monkeypatch):
     split = st.sensitivity_step(theta)
     z0, g0 = sim.initial_state(P1)
     XS0 = np.concatenate([st.initial_state(z0, g0, P1),
-                          sim._initial_sensitivity(P1, z0, theta).ravel(order="F")])
+                          sim.backend.initial_sensitivity(P1, z0, theta).ravel(order="F")])
     on = int(np.argmax(sim.Ustep[0] > 0))                # the first stimulated interval
     U = sim.Ustep[:, :on + 40]
     a = [np.asarray(v) for v in fused.mapaccum(U.shape[1])(XS0, U, P1.to_vector())]
@@ -357,7 +360,7 @@ def _both_layouts(ref, theta, X0, S0, U, pv, samples=1):
 
 def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_numbers():
     """collocation_loop.LoopStepper (the default layout of the one-sample sensitivity
-    steps, simulation.STEP_LAYOUT) computes RadauStepper.sensitivity_step with its
+    steps, simulation.DEFAULT_STEP_LAYOUT) computes RadauStepper.sensitivity_step with its
     per-point work in loops: the same states, forces and sensitivities within rounding, on
     300 steps of a concentric sinusoid with a stimulus train (CasADi's virtual machine, no
     compiler). The default grid and a finer one (other pruning runs)."""
@@ -371,11 +374,12 @@ def test_the_loop_layout_of_the_sensitivity_step_gives_the_unrolled_steps_number
         sim = hc.Simulator(tr, dxi=dxi, jit=False)
         sim.run(p)
         ref = sim.stepper
-        assert simulation.STEP_LAYOUT == "loop" and isinstance(sim.sens_stepper, LoopStepper)
+        assert sim.layout == simulation.DEFAULT_STEP_LAYOUT == "loop"
+        assert isinstance(sim.sens_stepper, LoopStepper)
         n = 300
         z0, g0 = sim.initial_state(p)
         X0 = ref.initial_state(z0, g0, p)
-        S0 = sim._initial_sensitivity(p, z0, theta)
+        S0 = sim.backend.initial_sensitivity(p, z0, theta)
         assert np.max(np.abs(S0)) > 0       # (each layout packs its own way: sens_state)
         U, pv = sim.Ustep[:, :n], p.to_vector()
         (Xa, Sa, ya), (Xb, Sb, yb) = _both_layouts(ref, theta, X0, S0, U, pv)
@@ -419,7 +423,7 @@ def _plain_both_layouts(ref, X0, U, pv, outputs="all", samples=1):
 def test_the_loop_layout_of_the_plain_step_gives_the_unrolled_steps_numbers(
         dxi, refine_every_step, monkeypatch):
     """collocation_loop.LoopStepper.step (the default layout of simulate's steps,
-    simulation.STEP_LAYOUT) computes RadauStepper.step with its per-point work in loops:
+    simulation.DEFAULT_STEP_LAYOUT) computes RadauStepper.step with its per-point work in loops:
     every model output — the energetics too, whose flux split at x_split makes other runs
     of points — and the states within rounding, over the steps of a concentric sinusoid
     up to and into its first stimulus train (CasADi's VM); and with the refinement branch
@@ -432,7 +436,8 @@ def test_the_loop_layout_of_the_plain_step_gives_the_unrolled_steps_numbers(
     p = hc.Parameters.virtual_animal(1)
     tr = sinusoid_trial(p, amplitude=0.5e-3, frequency=2.0, n_pulses=5, phase="con", cycles=1)
     sim = hc.Simulator(tr, dxi=dxi, jit=False)
-    assert simulation.STEP_LAYOUT == "loop" and isinstance(sim.stepper, LoopStepper)
+    assert sim.layout == simulation.DEFAULT_STEP_LAYOUT == "loop"
+    assert isinstance(sim.stepper, LoopStepper)
     ref = sim.stepper
     z0, g0 = sim.initial_state(p)
     X0 = ref.initial_state(z0, g0, p)
@@ -469,7 +474,7 @@ def test_the_loop_layouts_refinement_branch_gives_the_unrolled_steps_numbers(mon
     sim = hc.Simulator(tr, jit=False)
     ref = sim.stepper
     z0, g0 = sim.initial_state(p)
-    X0, S0 = ref.initial_state(z0, g0, p), sim._initial_sensitivity(p, z0, theta)
+    X0, S0 = ref.initial_state(z0, g0, p), sim.backend.initial_sensitivity(p, z0, theta)
     on = int(np.argmax(sim.Ustep[0] > 0))                # the first stimulated interval
     U, pv = sim.Ustep[:, :on + 25], p.to_vector()
     (Xa, Sa, ya), (Xb, Sb, yb) = _both_layouts(ref, theta, X0, S0, U, pv)

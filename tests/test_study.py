@@ -1,4 +1,4 @@
-"""The study (huxley_casadi.study) and its report (huxley_casadi.report).
+"""The study (huxley_casadi.workflows.study) and its report (huxley_casadi.reporting).
 
 The expensive stage, the identification, has its own tests; here the animals' truth
 parameters stand in for identification results (written in the ``animal_K.json`` format
@@ -6,13 +6,12 @@ with the study's options), so the study takes them as finished and runs the rest
 the model checks, energetics with the identified and the truth parameters,
 cross-validation and the report. Checked: the quick subset, resuming (nothing is redone),
 the report's numbers against the result files and independent computations, a failing
-identification (exit code 2, the report written all the same), the Dask path on a
+identification (exit code 3, the report written all the same), the Dask path on a
 ``LocalCluster``, and the rendering of the report blocks.
 """
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
 import json
 import shutil
@@ -21,12 +20,16 @@ import numpy as np
 import pytest
 
 import huxley_casadi as hc
-from huxley_casadi import cli, protocol, report, study
+from huxley_casadi import cli, protocol
+from huxley_casadi import reporting as report
 from huxley_casadi.cost import trapezoid_weights
-from huxley_casadi.errors import UserError
+from huxley_casadi.errors import EXIT_SOLVER_FAILURE, UserError
 from huxley_casadi.io import load_animals, read_provenance
 from huxley_casadi.parameter_sets import lemaire2025
 from huxley_casadi.parameters import DYNAMIC, STATIC
+from huxley_casadi.problems.settings import REFINE_SOLVERS, IdentifySettings
+from huxley_casadi.workflows import quick, study, study_task
+from huxley_casadi.workflows.checks import dynamic_rmse
 
 from test_cli import SHIPPED, TINY, fake_identification, tiny_dataset
 
@@ -46,7 +49,7 @@ def tiny(tmp_path_factory):
 def done(tiny, tmp_path_factory):
     """A finished study of the tiny dataset's two animals."""
     out = tmp_path_factory.mktemp("study_out")
-    ident = fake_identification(out / study.IDENT_DIR, tiny, (1, 2))
+    ident = fake_identification(out / study_task.IDENT_DIR, tiny, (1, 2))
     rc = cli.main(["study", "--data", str(tiny), "--out", str(out), *OPTS, "--quiet"])
     return dict(out=out, rc=rc, ident=ident, state=json.loads((out / "study.json").read_text()))
 
@@ -60,18 +63,18 @@ def _csv(path):
 def test_quick_trials_follow_the_conditions():
     P = hc.Parameters.virtual_animal(4)
     trials = protocol.protocol_trials(P)
-    names = [tr.name for tr in study.quick_trials(trials)]
+    names = [tr.name for tr in quick.quick_trials(trials)]
     met = [tr.name for tr in trials if tr.kind == "metabolic"]
     assert names == ["fl_-1.00mm", "fl_-0.25mm", "fl_+0.25mm", "fl_+0.75mm", "ff_030Hz",
                      "ff_100Hz", "sin_0.25mm_2Hz_con", "sin_0.25mm_2Hz_ecc",
                      "sin_0.50mm_3Hz_con", "sin_0.50mm_3Hz_ecc"] + met
     # without the 30-Hz trial the nearest rate is taken; protocol order is kept
-    names = [tr.name for tr in study.quick_trials([t for t in trials if t.name != "ff_030Hz"])]
+    names = [tr.name for tr in quick.quick_trials([t for t in trials if t.name != "ff_030Hz"])]
     assert "ff_020Hz" in names and "ff_030Hz" not in names
 
 
 def test_quick_data_is_written_once(tiny, tmp_path):
-    p = study.write_quick_data(tiny, tmp_path / "q.h5", [2])
+    p = quick.write_quick_data(tiny, tmp_path / "q.h5", [2])
     a = load_animals(p)
     assert list(a) == [2]
     # the tiny set has one sinusoid (nearest to both quick conditions) and force–length
@@ -80,67 +83,76 @@ def test_quick_data_is_written_once(tiny, tmp_path):
     assert a[2].trial_names == [n for n in TINY if n != "fl_0.00mm"]
     assert read_provenance(p)["truth"]["2"] == read_provenance(tiny)["truth"]["2"]
     mtime = p.stat().st_mtime_ns
-    study.write_quick_data(tiny, p, [2])
+    quick.write_quick_data(tiny, p, [2])
     assert p.stat().st_mtime_ns == mtime                      # same source: kept
-    study.write_quick_data(tiny, p, [1, 2])
+    quick.write_quick_data(tiny, p, [1, 2])
     assert list(load_animals(p)) == [1, 2]                    # other animals: rewritten
 
 
 def test_options_are_checked(tiny):
     with pytest.raises(UserError, match="--starts"):
-        study.StudyOptions(data=str(tiny), starts=0).resolved()
-    o = study.StudyOptions(data=str(tiny), quick=True).resolved()
+        study.StudySettings(data=str(tiny), starts=0).resolved()
+    o = study.StudySettings(data=str(tiny), quick=True).resolved()
     assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 1)
     assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
         1, False, False, "ipopt")
     # the full study's defaults: the procedure that passes the acceptance
-    o = study.StudyOptions(data=str(tiny)).resolved()
+    o = study.StudySettings(data=str(tiny)).resolved()
     assert (o.starts, o.static_starts, o.max_rounds) == (4, 1, 4)
     assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
         2, True, True, "trf")
     assert o.joint_dxi == pytest.approx(0.025)
     # one round leaves no place for the default joint fit: off, no error
-    o = study.StudyOptions(data=str(tiny), max_rounds=1).resolved()
+    o = study.StudySettings(data=str(tiny), max_rounds=1).resolved()
     assert not o.joint and o.max_rounds == 1
-    o = study.StudyOptions(data=str(tiny), joint=False, refine_solver="ipopt",
-                           joint_single_pass=False, samples_per_step=1).resolved()
+    o = study.StudySettings(data=str(tiny), joint=False, refine_solver="ipopt",
+                            joint_single_pass=False, samples_per_step=1).resolved()
     assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
         1, False, False, "ipopt")
     with pytest.raises(UserError, match="--samples-per-step"):
-        study.StudyOptions(data=str(tiny), samples_per_step=0).resolved()
+        study.StudySettings(data=str(tiny), samples_per_step=0).resolved()
     # the joint fit follows round 2's stage 1: not with one round (the quick study)
     with pytest.raises(UserError, match="--joint with --max-rounds 1"):
-        study.StudyOptions(data=str(tiny), quick=True, joint=True).resolved()
+        study.StudySettings(data=str(tiny), quick=True, joint=True).resolved()
     with pytest.raises(UserError, match="--joint-dxi -0.1"):
-        study.StudyOptions(data=str(tiny), joint=True, joint_dxi=-0.1).resolved()
-    o = study.StudyOptions(data=str(tiny), joint=True).resolved()
+        study.StudySettings(data=str(tiny), joint=True, joint_dxi=-0.1).resolved()
+    o = study.StudySettings(data=str(tiny), joint=True).resolved()
     assert o.joint and o.joint_dxi == pytest.approx(0.025)
 
 
 def test_the_command_lines_default_to_the_procedure(tiny):
-    """`identify` and `study` run commands.identify.PROCEDURE unless told otherwise; the
-    --no-… switches give the alternation alone, one step per sample."""
+    """`identify` and `study` run IdentifySettings()'s procedure unless told otherwise
+    (their argparse defaults are its fields); the --no-… switches give the alternation
+    alone, one step per sample."""
     from huxley_casadi.cli import build_parser
-    from huxley_casadi.commands.identify import PROCEDURE
-    from huxley_casadi.commands.study import options_from_args
+    from huxley_casadi.commands import identify as identify_cmd
+    from huxley_casadi.commands import study as study_cmd
 
+    d = IdentifySettings()
+    # the procedure that passes the acceptance (the values commands.identify.PROCEDURE had)
+    assert (d.static_starts, d.samples_per_step, d.joint, d.joint_single_pass,
+            d.refine_solver) == (1, 2, True, True, "trf")
     parser = build_parser()
     a = parser.parse_args(["identify", "--data", str(tiny), "--animal", "1"])
-    assert {k: getattr(a, k) for k in PROCEDURE} == PROCEDURE
+    assert identify_cmd.settings_from(a) == d
     a = parser.parse_args(["identify", "--data", str(tiny), "--animal", "1", "--no-joint",
                            "--no-joint-single-pass"])
     assert not a.joint and not a.joint_single_pass
-    o = options_from_args(parser.parse_args(["study", "--data", str(tiny)])).resolved()
-    assert {k: getattr(o, k) for k in PROCEDURE} == PROCEDURE
-    o = options_from_args(parser.parse_args(
+    assert identify_cmd.settings_from(a) == d.replace(joint=False, joint_single_pass=False)
+    o = study_cmd.settings_from(parser.parse_args(["study", "--data", str(tiny)])).resolved()
+    assert {k: getattr(o, k) for k in study.FULL} == {k: getattr(d, k) for k in study.FULL}
+    # every animal's identification (its starts with the study's workers) is identify's
+    assert o.identify_settings(workers=d.workers) == d
+    o = study_cmd.settings_from(parser.parse_args(
         ["study", "--data", str(tiny), "--no-joint", "--samples-per-step", "1"])).resolved()
     assert not o.joint and o.samples_per_step == 1 and o.static_starts == 1
+    assert o.identify_settings(workers=d.workers) == d.replace(joint=False, samples_per_step=1)
 
 
 def test_the_report_names_the_procedure(tiny):
-    from huxley_casadi.report import _procedure_text
+    from huxley_casadi.reporting.document import _procedure_text
 
-    o = dataclasses.asdict(study.StudyOptions(data=str(tiny)).resolved())
+    o = study.StudySettings(data=str(tiny)).resolved().to_dict()
     assert _procedure_text(o) == ("then the joint fit of all parameters in one pass on Δξ = "
                                   "0.025 h (trf), stage 2's sensitivity passes over up to 2 "
                                   "samples per step")
@@ -150,20 +162,30 @@ def test_the_report_names_the_procedure(tiny):
     assert _procedure_text({}) == "the alternation alone, one collocation step per sample"
 
 
+def _asked(**kw) -> IdentifySettings:
+    """The identification a study asks for, in the resume check below: one start, no joint
+    fit, one collocation step per sample, IPOPT (what a spec without those keys meant
+    before the settings were IdentifySettings), ``kw`` overriding."""
+    return IdentifySettings(**{**dict(starts=1, static_starts=1, max_rounds=1, seed=0,
+                                      max_iter=None, samples_per_step=1, joint=False,
+                                      refine_solver="ipopt", joint_single_pass=False), **kw})
+
+
 def test_identification_with_other_samples_per_step_is_redone(tmp_path):
     """An identification made with one collocation step per sample (or before the option
     existed) is not taken for one asked with two, and the other way round."""
     path = tmp_path / "animal_1.json"
-    spec = dict(data="d.h5", starts=1, static_starts=1, max_rounds=1, seed=0, max_iter=None)
+    spec = dict(max_rounds=1)
     opts = dict(data="d.h5", starts=1, static_starts=1, max_rounds=1, ipopt={})
     path.write_text(json.dumps({"provenance": {"options": opts, "seeds": {"static": 0}}}))
-    assert study._ident_done(path, spec)
-    assert study._ident_done(path, {**spec, "samples_per_step": 1})
-    assert not study._ident_done(path, {**spec, "samples_per_step": 2})
+    assert study_task.identification_done(path, "d.h5", _asked(**spec))
+    assert study_task.identification_done(path, "d.h5", _asked(**spec, samples_per_step=1))
+    assert not study_task.identification_done(path, "d.h5", _asked(**spec, samples_per_step=2))
+    assert not study_task.identification_done(path, "other.h5", _asked(**spec))      # other data
     path.write_text(json.dumps({"provenance": {"options": {**opts, "samples_per_step": 2},
                                                "seeds": {"static": 0}}}))
-    assert study._ident_done(path, {**spec, "samples_per_step": 2})
-    assert not study._ident_done(path, spec)
+    assert study_task.identification_done(path, "d.h5", _asked(**spec, samples_per_step=2))
+    assert not study_task.identification_done(path, "d.h5", _asked(**spec))
 
 
 def test_identification_with_other_joint_options_is_redone(tmp_path):
@@ -171,39 +193,44 @@ def test_identification_with_other_joint_options_is_redone(tmp_path):
     one whose second pass ran on another grid (or was skipped); with one round the joint
     fit is never made, so asking for it changes nothing."""
     path = tmp_path / "animal_1.json"
-    spec = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, seed=0, max_iter=None)
+    spec = dict(max_rounds=2)
     opts = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, ipopt={})
 
     def write(**o):
         path.write_text(json.dumps({"provenance": {"options": {**opts, **o},
                                                    "seeds": {"static": 0}}}))
 
+    def done(**kw):
+        return study_task.identification_done(path, "d.h5", _asked(**{**spec, **kw}))
+
     write(joint=False)
-    assert study._ident_done(path, spec)
-    assert not study._ident_done(path, {**spec, "joint": True})
+    assert done()
+    assert not done(joint=True)
     write(joint=True, joint_dxi=0.025)
-    assert study._ident_done(path, {**spec, "joint": True})
-    assert study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0.025})
-    assert not study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0.0125})
-    assert not study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0})
-    assert not study._ident_done(path, spec)
+    assert done(joint=True)
+    assert done(joint=True, joint_dxi=0.025)
+    assert not done(joint=True, joint_dxi=0.0125)
+    assert not done(joint=True, joint_dxi=0)
+    assert not done()
     write(joint=True)                               # second pass skipped (joint_dxi 0)
-    assert study._ident_done(path, {**spec, "joint": True, "joint_dxi": 0})
-    assert not study._ident_done(path, {**spec, "joint": True})
-    one = {**spec, "max_rounds": 1}
+    assert done(joint=True, joint_dxi=0)
+    assert not done(joint=True)
+    spec["max_rounds"] = 1
     opts["max_rounds"] = 1
     write(joint=False)
-    assert study._ident_done(path, {**one, "joint": True})
-    o = study._ident_options({**spec, "joint": True, "joint_dxi": 0.0125})
-    assert (o["joint"], o["joint_dxi"]) == (True, 0.0125)
+    assert done(joint=True)
+    # the study asks every animal's identification for its options as they are
+    o = study.StudySettings(data="d.h5", starts=1, static_starts=1, max_rounds=2,
+                            joint=True, joint_dxi=0.0125).resolved().identify_settings()
+    assert (o.joint, o.joint_dxi) == (True, 0.0125)
+    assert IdentifySettings.from_dict(o.to_dict()) == o       # (the task's spec holds a dict)
 
 
 def test_identification_with_another_refinement_solver_is_redone(tmp_path):
     """--refine-solver takes part in the resume check as the identification records it:
     only where it applies (the joint fit's second pass)."""
     path = tmp_path / "animal_1.json"
-    spec = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, seed=0, max_iter=None,
-                joint=True)
+    spec = dict(max_rounds=2, joint=True)
     opts = dict(data="d.h5", starts=1, static_starts=1, max_rounds=2, ipopt={}, joint=True,
                 joint_dxi=0.025)
 
@@ -211,24 +238,33 @@ def test_identification_with_another_refinement_solver_is_redone(tmp_path):
         path.write_text(json.dumps({"provenance": {"options": {**opts, **o},
                                                    "seeds": {"static": 0}}}))
 
+    def done(**kw):
+        return study_task.identification_done(path, "d.h5", _asked(**{**spec, **kw}))
+
     write()
-    assert study._ident_done(path, spec)
-    assert not study._ident_done(path, {**spec, "refine_solver": "trf"})
+    assert done()
+    assert not done(refine_solver="trf")
     write(refine_solver="trf")
-    assert study._ident_done(path, {**spec, "refine_solver": "trf"})
-    assert not study._ident_done(path, spec)
+    assert done(refine_solver="trf")
+    assert not done()
     # without the second pass (or the joint fit) it does not apply, nor is it recorded
     opts.update(joint_dxi=None)
     write()
-    assert study._ident_done(path, {**spec, "joint_dxi": 0, "refine_solver": "trf"})
-    o = study._ident_options({**spec, "refine_solver": "trf"})
-    assert o["refine_solver"] == "trf"
+    assert done(joint_dxi=0, refine_solver="trf")
+    o = study.StudySettings(data="d.h5", starts=1, static_starts=1, max_rounds=2, joint=True,
+                            refine_solver="trf").resolved().identify_settings()
+    assert o.refine_solver == "trf"
     with pytest.raises(UserError, match="--refine-solver newton"):
-        study.StudyOptions(data="d.h5", refine_solver="newton").resolved()
-    # the command line's list (kept free of CasADi imports) is the library's
-    from huxley_casadi.commands.identify import REFINE_SOLVERS
-    from huxley_casadi.identification import SOLVERS
+        study.StudySettings(data="d.h5", refine_solver="newton").resolved()
+    # the settings' list (kept free of CasADi imports) is the library's and the command
+    # line's
+    from huxley_casadi.cli import build_parser
+    from huxley_casadi.estimation import SOLVERS
     assert REFINE_SOLVERS == SOLVERS
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for name in ("identify", "study"):
+        (act,) = [a for a in sub.choices[name]._actions if a.dest == "refine_solver"]
+        assert tuple(act.choices) == REFINE_SOLVERS, name
 
 
 # -- a finished study and its report ------------------------------------------------------------
@@ -252,10 +288,10 @@ def test_study_runs_every_stage(done):
 
 
 def test_checks_are_the_data_and_the_model(done, tiny):
-    """Fig. 2 points: the static fit's window means (trapezoidal, MODEL.md §8 step 1) of
+    """Fig. 2 points: the static fit's window means (trapezoidal, docs/model.md §8 step 1) of
     the measured force and of the model simulated with the identified parameters; the
     truth's dynamic RMSE_rel is Eqn 14."""
-    from problems import static
+    from huxley_casadi.problems import static
 
     a = load_animals(tiny)[1]
     chk = json.loads((done["out"] / "checks" / "checks_1.json").read_text())
@@ -291,28 +327,28 @@ def test_reported_numbers_do_not_depend_on_what_the_process_simulated_before(tin
     same after the process's re-used simulators were refined for far-off parameter values
     (as a fit's trial points refine them) as in a fresh process. They were not: 6e-7 of
     the RMSE_rel apart, which failed the rel-1e-9 check above under pytest-xdist."""
-    from huxley_casadi import identification as idf
-    from problems import crossval
+    from huxley_casadi import estimation
+    from huxley_casadi.problems import crossval
 
     t = read_provenance(tiny)["truth"]["1"]
     P = hc.Parameters(**{n: float(t[n]) for n in hc.Parameters.NAMES})
     trials = load_animals(tiny)[1].trials
-    idf.clear_simulators()
-    fresh = study.dynamic_rmse(P, trials, P.F_max)["rmse_rel"]
+    estimation.clear_simulators()
+    fresh = dynamic_rmse(P, trials, P.F_max)["rmse_rel"]
     row, *_ = crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])
     # far-off values (a compliant SEE, fast activation) make the re-used simulators refine
     far = P.replace(eps_see=4 * P.eps_see, tau_act=0.2 * P.tau_act)
-    sims = [idf.simulator(tr, "collocation", P.pulse_width)
+    sims = [estimation.simulator(tr, "collocation", P.pulse_width)
             for tr in trials if tr.kind in ("sinusoid", "force_frequency")]
     before = [int(s.substeps.sum()) for s in sims]
     for s in sims:
         s.run(far)
     assert any(int(s.substeps.sum()) > b for s, b in zip(sims, before))
-    assert study.dynamic_rmse(P, trials, P.F_max)["rmse_rel"] == pytest.approx(fresh, rel=1e-13)
+    assert dynamic_rmse(P, trials, P.F_max)["rmse_rel"] == pytest.approx(fresh, rel=1e-13)
     # a row is the same after that history as in a fresh process (its own simulators)
     assert crossval._row("1", trials, P, ["1"], [{n: getattr(P, n) for n in DYNAMIC}])[0] == row
     assert row[0] == pytest.approx(fresh, rel=1e-13)
-    idf.clear_simulators()
+    estimation.clear_simulators()
 
 
 def test_crossvalidation_names_the_pair_of_a_simulation_warning(tiny, monkeypatch):
@@ -320,8 +356,8 @@ def test_crossvalidation_names_the_pair_of_a_simulation_warning(tiny, monkeypatc
     back with the cross-validation, naming the data's animal and the parameters' animal —
     the warning itself names only its trial (a study printed "trial 'sin_0.50mm_3Hz_ecc':
     attached fraction 1.7e-05 at the edge", from a worker, for an unknown pair)."""
-    from huxley_casadi import simulation
-    from problems import crossval
+    from huxley_casadi.problems import crossval
+    from huxley_casadi.simulation import result as sim_result   # (where EDGE_TOL is read)
 
     t = read_provenance(tiny)["truth"]["1"]
     P = hc.Parameters(**{n: float(t[n]) for n in hc.Parameters.NAMES})
@@ -334,7 +370,7 @@ def test_crossvalidation_names_the_pair_of_a_simulation_warning(tiny, monkeypatc
     cv2 = crossval.crossval_matrix({"1": trials, "2": trials}, fits, workers=2)
     np.testing.assert_array_equal(cv2.matrix, cv.matrix)
     assert not np.allclose(cv.matrix[0], cv.matrix[1])
-    monkeypatch.setattr(simulation, "EDGE_TOL", -1.0)
+    monkeypatch.setattr(sim_result, "EDGE_TOL", -1.0)
     cv = crossval.crossval_matrix({"1": trials, "2": trials}, fits, workers=1)
     name = trials[0].name
     assert [w.split(": trial")[0] for w in cv.warnings] == [
@@ -407,9 +443,10 @@ def test_report_text(done):
 def test_rerun_resumes_without_redoing(done, tiny):
     out = done["out"]
     before = (out / "energetics" / "energetics_1.json").read_bytes()
-    s = study.run(study.StudyOptions(data=str(tiny), out=str(out), starts=1, static_starts=1,
-                                     max_rounds=1, workers=1, samples_per_step=1),
-                  stream=io.StringIO())
+    s = study.run_study(study.StudySettings(data=str(tiny), out=str(out), starts=1,
+                                            static_starts=1, max_rounds=1, workers=1,
+                                            samples_per_step=1),
+                        stream=io.StringIO())
     assert s.exit_code == 0
     for k in ("1", "2"):
         assert {v["status"] for v in s.tasks[k]["stages"].values()} == {"skipped"}
@@ -419,12 +456,12 @@ def test_rerun_resumes_without_redoing(done, tiny):
 
 def test_other_options_redo_the_identification(done, tiny, tmp_path):
     """Results made with other options are not taken: with --max-iter 1 the identification
-    runs and fails (a solver failure: exit code 2), and the report says so."""
+    runs and fails (a solver failure: exit code 3), and the report says so."""
     out = tmp_path / "s"
-    shutil.copytree(done["out"] / study.IDENT_DIR, out / study.IDENT_DIR)
+    shutil.copytree(done["out"] / study_task.IDENT_DIR, out / study_task.IDENT_DIR)
     rc = cli.main(["study", "--data", str(tiny), "--out", str(out), "--animals", "1", *OPTS,
                    "--max-iter", "1", "--quiet"])
-    assert rc == 2
+    assert rc == EXIT_SOLVER_FAILURE == 3
     state = json.loads((out / "study.json").read_text())
     (err,) = state["errors"]
     assert err["animal"] == "1" and err["stage"] == "identification" and err["kind"] == "solver"
@@ -436,10 +473,11 @@ def test_dask_scheduler(done, tiny):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        s = study.run(study.StudyOptions(data=str(tiny), out=str(done["out"]), starts=1,
-                                         static_starts=1, max_rounds=1, samples_per_step=1,
-                                         scheduler=cluster.scheduler_address),
-                      stream=io.StringIO())
+        s = study.run_study(study.StudySettings(data=str(tiny), out=str(done["out"]), starts=1,
+                                                static_starts=1, max_rounds=1,
+                                                samples_per_step=1,
+                                                scheduler=cluster.scheduler_address),
+                            stream=io.StringIO())
     assert s.exit_code == 0 and set(s.tasks) == {"1", "2"}
     assert s.tasks["1"]["stages"]["identification"]["status"] == "skipped"
 
@@ -448,13 +486,13 @@ def test_quick_study(tiny, tmp_path):
     """--quick: the study runs on DIR/quick_data.h5 (here: identical trials, one animal)."""
     out = tmp_path / "q"
     out.mkdir()
-    study.write_quick_data(tiny, out / study.QUICK_DATA, [2])
-    fake_identification(out / study.IDENT_DIR, out / study.QUICK_DATA, (2,), max_rounds=1)
+    quick.write_quick_data(tiny, out / quick.QUICK_DATA, [2])
+    fake_identification(out / study_task.IDENT_DIR, out / quick.QUICK_DATA, (2,), max_rounds=1)
     rc = cli.main(["study", "--quick", "--data", str(tiny), "--out", str(out), "--animals", "2",
                    "--workers", "1", "--quiet"])
     assert rc == 0
     state = json.loads((out / "study.json").read_text())
-    assert state["work_data"] == str(out / study.QUICK_DATA)
+    assert state["work_data"] == str(out / quick.QUICK_DATA)
     assert state["tasks"]["2"]["stages"]["identification"]["status"] == "skipped"
     md = (out / "report.md").read_text()
     assert "**quick**" in md and "needs at least two identified animals" in md

@@ -52,7 +52,7 @@ def test_stimulus_and_time_grid():
 
 
 def test_smoothing_spline_keeps_a_quantised_movement():
-    """Recorded lengths are 12-bit quantised over ±2 mm (EXPERIMENT.md); the smoothing spline
+    """Recorded lengths are 12-bit quantised over ±2 mm (docs/experiment.md); the smoothing spline
     must keep the movement and its velocity, not flatten them."""
     fs = 2000.0
     tt = np.arange(int(1.1 * fs) + 1) / fs

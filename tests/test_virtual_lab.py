@@ -1,4 +1,4 @@
-"""The shipped virtual laboratory matches EXPERIMENT.md, and regenerates from its seed."""
+"""The shipped virtual laboratory matches docs/experiment.md, and regenerates from its seed."""
 from __future__ import annotations
 
 import json
@@ -134,7 +134,7 @@ def test_noise_from_passive_baseline(lab, prov):
 
 
 def test_metabolic_powers(lab, prov):
-    """Powers are prediction + noise, calibrated to 20 W/kg, and (EXPERIMENT.md) within 5–40."""
+    """Powers are prediction + noise, calibrated to 20 W/kg, and (docs/experiment.md) within 5–40."""
     factor = prov["c12_factor"]
     powers, resid = [], []
     for k, a in lab.items():
@@ -163,7 +163,7 @@ def test_metabolic_powers(lab, prov):
 
 
 def test_metabolic_powers_within_experiment_range(lab, prov):
-    """EXPERIMENT.md asks for 5–40 W/kg. With the published c3 and the one c1/c2 factor that
+    """docs/experiment.md asks for 5–40 W/kg. With the published c3 and the one c1/c2 factor that
     puts the concentric (0.25 mm, 2 Hz) mean at 20 W/kg, a few trials cannot meet it even
     noise-free: blebbistatin powers are c3·γ̄ alone (< 5 W/kg for c3 ≈ 50 W/kg) and 3-Hz
     trials of high-c1 animals exceed 40 W/kg. This is a conflict between the published
@@ -304,8 +304,7 @@ def test_regenerate_a_subset_from_the_seed(tmp_path, lab, prov):
         assert a.meta.keys() == b.meta.keys()
         # conditions are exact; the measured power (p_met) comes from simulated first-cycle
         # means, reproducible to the simulator's solution tolerance, not to the last bit:
-        # the shipped file predates the adaptive Newton of 2026-12-16, which moved p_met by
-        # 4e-14 relative. A generator change (noise streams, r_F, c1–c3) moves it by > 1e-3.
+        # a solver change (the adaptive Newton) moves p_met by about 4e-14 relative. A generator change (noise streams, r_F, c1–c3) moves it by > 1e-3.
         for key, v in a.meta.items():
             if isinstance(v, str):
                 assert v == b.meta[key], key

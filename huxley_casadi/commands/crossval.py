@@ -1,20 +1,28 @@
-"""``huxley-casadi crossval``: the 9 × 9 cross-validation matrix (the article's Table 4)."""
+"""``huxley-casadi crossval``: the cross-validation matrix (the article's Table 4).
+
+A shell over :func:`huxley_casadi.workflows.cross_validate`.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+from ..workflows.crossval import cross_validate
+from .common import add_data, add_out, add_quiet
+
+DEFAULT_RESULTS = "results/identification"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, metavar="FILE", help="HDF5 recording of the animals")
-    p.add_argument("--results", default="results/identification", metavar="DIR",
+    add_data(p)
+    p.add_argument("--results", default=DEFAULT_RESULTS, metavar="DIR",
                    help="directory of the animal_K.json identification results "
                         "(default: %(default)s)")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="output directory (default: the results directory)")
+    add_out(p, what="output directory (default: the results directory)")
     p.add_argument("--workers", type=int, default=2, metavar="W",
                    help="worker processes, one matrix row each (default: %(default)s)")
-    p.add_argument("--quiet", action="store_true", help="print only the summary")
+    add_quiet(p, "print only the summary")
 
 
 def register(subparsers) -> None:
@@ -29,19 +37,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from .. import io
-    from ..errors import UserError
-    from problems import crossval
-
-    if args.workers < 1:
-        raise UserError(f"--workers {args.workers}: need at least 1")
-    fits = crossval.load_fits(args.results)
-    animals = io.load_animals(args.data)
-    trials = {str(k): a.trials for k, a in animals.items()}
-    cv = crossval.crossval_matrix(trials, fits, workers=args.workers)
-    paths = crossval.write(cv, args.out or args.results,
-                           dict(data=str(args.data), results=str(args.results),
-                                workers=args.workers))
+    out = Path(args.out or args.results)
+    cv = cross_validate(args.data, args.results, workers=args.workers, out=out,
+                        options=dict(data=str(args.data), results=str(args.results),
+                                     workers=args.workers))
     if not args.quiet:
         w = max(len(a) for a in cv.animals)
         print("data \\ params " + " ".join(f"{a:>6}" for a in cv.animals))
@@ -49,26 +48,9 @@ def run(args) -> int:
             print(f"{a:>{max(w, 13)}} " + " ".join(f"{v:6.2f}" for v in row))
         for f in cv.failures:
             print(f"failed: {f}", file=sys.stderr)
-        for w in cv.warnings:
-            print(f"warning: {w}", file=sys.stderr)
+        for warning in cv.warnings:
+            print(f"warning: {warning}", file=sys.stderr)
     print(f"cross-validation: off-diagonal RMSE_rel {cv.mean:.2f} ± {cv.sd:.2f} % "
-          f"({len(cv.animals)} animals, {cv.wall_time:.0f} s); wrote {paths['csv']}, "
-          f"{paths['figure']}")
+          f"({len(cv.animals)} animals, {cv.wall_time:.0f} s); wrote {out / 'crossval.csv'}, "
+          f"{out / 'crossval.png'}")
     return 0
-
-
-def main(argv=None) -> int:
-    """Entry point of ``scripts/crossvalidate.py``."""
-    from ..errors import SolverFailure, UserError
-
-    p = argparse.ArgumentParser(prog="crossvalidate.py", description=__doc__.splitlines()[0])
-    add_arguments(p)
-    args = p.parse_args(argv)
-    try:
-        return run(args)
-    except UserError as e:
-        print(f"crossvalidate.py: error: {e}", file=sys.stderr)
-        return 1
-    except SolverFailure as e:
-        print(f"crossvalidate.py: solver failure: {e}", file=sys.stderr)
-        return 2

@@ -2,13 +2,14 @@
 functions and shared libraries (huxley_casadi.export, docs/export.md)."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from ..errors import UserError
 from .. import export as ex
 from ..export import FV_DX
 from ..grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
-from ..parameters import Parameters
+from .common import add_out, add_quiet, virtual_parameters
 
 
 def register(subparsers) -> None:
@@ -16,7 +17,7 @@ def register(subparsers) -> None:
         "export",
         help="write the DAE, its Jacobians, the outputs and the steady force-velocity "
              "relation as C code, .casadi files and shared libraries",
-        description="Write CasADi Functions of the model (MODEL.md §5-7) with inputs "
+        description="Write CasADi Functions of the model (docs/model.md §5-7) with inputs "
                     "(x, z, stim, l_mtc, v_mtc, t, xb, anchor[, p]): a parametric set "
                     "(p, the parameter vector in Parameters.NAMES order, SI, an input) and "
                     "a fixed set with the chosen parameters baked in. Each as C source + "
@@ -24,14 +25,13 @@ def register(subparsers) -> None:
                     "C compiler is present. See docs/export.md.",
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--animal", type=int, metavar="K",
-                     help="virtual animal K (1..9) of EXPERIMENT.md")
     src.add_argument("--params", type=Path, metavar="FILE.json",
                      help="JSON of parameter code names -> SI values, flat or under "
                           "'static'/'dynamic' keys as written by the identification; "
-                          "missing names keep the defaults of MODEL.md §9")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="output directory (created)")
+                          "missing names keep the defaults of docs/model.md §9")
+    src.add_argument("--virtual", type=int, metavar="K",
+                     help="the truth parameters of virtual animal K (1..9, docs/experiment.md)")
+    add_out(p, what="output directory (created)", required=True)
     p.add_argument("--dxi", type=float, default=DEFAULT_DXI,
                    help="bond-length grid spacing [h]; N = (x_hi - x_lo)/dxi + 1 points "
                         "(default %(default)s)")
@@ -51,6 +51,7 @@ def register(subparsers) -> None:
                    help="C compiler for the shared libraries (default %(default)s)")
     p.add_argument("--no-compile", action="store_true",
                    help="write C sources and .casadi files only")
+    add_quiet(p, "print nothing on success")
     p.set_defaults(func=run)
 
 
@@ -61,11 +62,11 @@ def run(args) -> int:
         raise UserError(f"--dxi/--x-lo/--x-hi: {e}") from None
     if not args.fv_dx > 0:
         raise UserError(f"--fv-dx {args.fv_dx!r}: must be > 0")
-    if args.animal is not None:
-        if args.animal not in range(1, 10):
-            raise UserError(f"--animal {args.animal}: must be one of 1..9")
-        params = Parameters.virtual_animal(args.animal)
-        label, source, defaulted = f"animal{args.animal}", f"virtual animal {args.animal}", []
+    out = Path(args.out)
+    say = (lambda *a, **k: None) if args.quiet else print
+    if args.virtual is not None:
+        params = virtual_parameters(args.virtual)
+        label, source, defaulted = f"animal{args.virtual}", f"virtual animal {args.virtual}", []
     else:
         params, defaulted = ex.load_parameter_file(args.params)
         label, source = ex.c_label(args.params.stem), str(args.params)
@@ -74,19 +75,19 @@ def run(args) -> int:
     compile_ = not args.no_compile
     if compile_ and ex.find_compiler(args.cc) is None:
         print(f"huxley-casadi export: {args.cc} not found; writing C sources and .casadi "
-              f"files without shared libraries")
+              f"files without shared libraries", file=sys.stderr)
         compile_ = False
-    m = ex.export(args.out, params, label=label, grid=grid, source=source,
+    m = ex.export(out, params, label=label, grid=grid, source=source,
                   defaulted=defaulted, compile=compile_, cc=args.cc, fv_dx=args.fv_dx)
-    print(f"grid: {grid.n_points} points, dxi = {grid.dxi:g} h on [{grid.x_lo:g}, "
-          f"{grid.x_hi:g}]; state x = [n_0..n_{grid.n_points - 1}, gamma], z = l_ce/l_ce_opt")
+    say(f"grid: {grid.n_points} points, dxi = {grid.dxi:g} h on [{grid.x_lo:g}, "
+        f"{grid.x_hi:g}]; state x = [n_0..n_{grid.n_points - 1}, gamma], z = l_ce/l_ce_opt")
     for key, s in m["sets"].items():
         lib = (f", {s['library']} compiled in {s['compile_time_s']:.1f} s"
                if s["library"] else "")
-        print(f"{key}: {args.out / s['directory'] / s['c_file']} + {s['header']}, "
-              f"{len(s['casadi_files'])} .casadi files{lib}")
+        say(f"{key}: {out / s['directory'] / s['c_file']} + {s['header']}, "
+            f"{len(s['casadi_files'])} .casadi files{lib}")
     if defaulted:
-        print(f"parameters not in {args.params}, kept at their defaults: {', '.join(defaulted)}")
-    print(f"parameters: {args.out / 'parameters.json'}, {args.out / 'parameters.txt'}; "
-          f"manifest: {args.out / 'manifest.json'}")
+        say(f"parameters not in {args.params}, kept at their defaults: {', '.join(defaulted)}")
+    say(f"parameters: {out / 'parameters.json'}, {out / 'parameters.txt'}; "
+        f"manifest: {out / 'manifest.json'}")
     return 0

@@ -3,6 +3,11 @@ from __future__ import annotations
 
 import sys
 
+from ..csv_import import import_csv
+from ..errors import EXIT_USER_ERROR
+from ..io import DataError
+from .common import add_quiet
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -17,13 +22,11 @@ def register(subparsers) -> None:
                    help="JSON manifest(s), one per animal")
     p.add_argument("--out", "-o", required=True, metavar="FILE", help="HDF5 file to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing FILE")
+    add_quiet(p, "print only errors")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..csv_import import import_csv
-    from ..io import DataError
-
     try:
         report = import_csv(args.manifests, args.out, force=args.force)
     except DataError as e:
@@ -31,7 +34,8 @@ def run(args) -> int:
             raise
         print(e.report, file=sys.stderr)
         print(f"huxley-casadi import: nothing written to {args.out}", file=sys.stderr)
-        return 1
-    print(report)
-    print(f"wrote {args.out}")
+        return EXIT_USER_ERROR
+    if not args.quiet:
+        print(report)
+        print(f"wrote {args.out}")
     return 0

@@ -1,10 +1,12 @@
-"""``huxley-casadi lab``: generate the virtual laboratory (EXPERIMENT.md) as HDF5."""
+"""``huxley-casadi lab``: generate the virtual laboratory (docs/experiment.md) as HDF5."""
 from __future__ import annotations
+
+from .. import virtual_lab as vl
+from ..errors import UserError
+from .common import add_quiet
 
 
 def _animals(s: str) -> list[int]:
-    from ..errors import UserError
-
     try:
         out = []
         for part in s.split(","):
@@ -16,18 +18,16 @@ def _animals(s: str) -> list[int]:
 
 
 def register(subparsers) -> None:
-    from ..virtual_lab import DEFAULT_SEED
-
     p = subparsers.add_parser(
-        "lab", help="generate the virtual laboratory dataset (EXPERIMENT.md)",
-        description="Simulate EXPERIMENT.md's protocol for the virtual animals with the "
+        "lab", help="generate the virtual laboratory dataset (docs/experiment.md)",
+        description="Simulate docs/experiment.md's protocol for the virtual animals with the "
                     "measurement model (force noise 0.3 % F_max, 12-bit force and length, "
                     "metabolic noise 1.5 W/kg, r_F ~ U(0.6, 0.8)) from a fixed seed, and write "
                     "it as HDF5 with seed, versions and truth parameters. Shows progress and "
                     "the run time.")
     p.add_argument("--out", "-o", default="data/virtual_lab.h5", metavar="FILE",
                    help="HDF5 file to write (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+    p.add_argument("--seed", type=int, default=vl.DEFAULT_SEED,
                    help="root seed (default: %(default)s)")
     p.add_argument("--animals", type=_animals, default=list(range(1, 10)),
                    help="virtual animals, e.g. '1-9' or '2,5' (default: 1-9)")
@@ -39,13 +39,11 @@ def register(subparsers) -> None:
     p.add_argument("--calibrate", action="store_true",
                    help="only determine and print the c1/c2 factor; write nothing")
     p.add_argument("--force", action="store_true", help="overwrite an existing FILE")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
+    add_quiet(p, "no progress display")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from .. import virtual_lab as vl
-
     if args.calibrate:
         factor, means = vl.calibrate(progress=not args.quiet)
         print(f"c1/c2 factor: {factor!r}")

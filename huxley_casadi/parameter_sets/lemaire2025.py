@@ -1,7 +1,7 @@
 """Lemaire et al. (2025) J Exp Biol 228: jeb249242 — published and virtual-animal values.
 
-``TABLE3`` and ``TABLE5`` are the article's per-animal numbers (MODEL.md §10, article
-units). ``VIRTUAL_STATIC`` is the static table of EXPERIMENT.md (not published; chosen
+``TABLE3`` and ``TABLE5`` are the article's per-animal numbers (docs/model.md §10, article
+units). ``VIRTUAL_STATIC`` is the static table of docs/experiment.md (not published; chosen
 plausible). All dictionaries returned by :func:`virtual_animal` are in SI units.
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ TABLE5 = {
     9: (0.086, 0.13, 61, 41.3, 5.7),
 }
 
-#: EXPERIMENT.md static table: F_max [mN], l_CE,opt [mm], l_SEE,0 [mm], eps_PEE, fibre length at rest [mm]
+#: docs/experiment.md static table: F_max [mN], l_CE,opt [mm], l_SEE,0 [mm], eps_PEE, fibre length at rest [mm]
 VIRTUAL_STATIC = {
     1: (24, 6.1, 1.8, 0.55, 6.0),
     2: (21, 6.4, 2.2, 0.60, 6.5),
@@ -47,7 +47,7 @@ VIRTUAL_STATIC = {
     9: (25, 6.5, 2.1, 0.55, 6.6),
 }
 
-#: Common factor applied to the published c1, c2 for the virtual animals (EXPERIMENT.md:
+#: Common factor applied to the published c1, c2 for the virtual animals (docs/experiment.md:
 #: chosen so that the mean total metabolic power in the concentric 0.25 mm, 2 Hz condition
 #: is about 20 W/kg: 20.004 W/kg noise-free at r_F = 0.7). Determined by
 #: ``huxley-casadi lab --calibrate`` (scripts/make_virtual_lab.py) from the published values
@@ -67,7 +67,7 @@ def fibre_length_at_rest(k: int) -> float:
 
 
 def virtual_animal(k: int, c12_factor: float | None = None) -> dict[str, float]:
-    """Parameter values of virtual animal k in SI units (EXPERIMENT.md)."""
+    """Parameter values of virtual animal k in SI units (docs/experiment.md)."""
     _check(k)
     f1, g2, g3, ta, td, kappa, _ = TABLE3[k]
     fmax, lce, lsee, epee, _ = VIRTUAL_STATIC[k]

@@ -1,0 +1,297 @@
+"""The study report: ``report.md`` and ``report.html`` with figures and tables.
+
+:func:`write_report` reads a study directory (:func:`.results.load_results`) and writes,
+next to ``report.md``:
+
+* ``figures/`` — Fig. 2 (force–length data and fit), Fig. 3 (force traces and metabolic
+  power, per animal), Fig. 4 (predicted against measured metabolic power), the Table 4
+  heatmap (cross-validation), as PNG;
+* ``tables/`` — the article's Tables 2 (static parameters), 3 (dynamic), 4 (cross-
+  validation) and 5 (energetics) as CSV in SI units (units in the headers).
+
+The report is built (:func:`build`) as a list of blocks (:mod:`.markup`: heading, text,
+table, figure), one section after the other, rendered to Markdown and to one
+self-contained HTML page (inline style; the figures are the PNG files).
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+from ..problems.settings import IdentifySettings
+from . import tables as tb
+from .energetics_figures import figure4
+from .figures import figure2, figure_crossval
+from .formatting import animal_key, fmt, write_csv
+from .markup import Block, F, H, L, P, T, to_html, to_markdown
+from .results import Results, load_results
+
+TITLE = "Huxley MTC model: study report"
+
+
+def _copy(src: Path, dst: Path) -> bool:
+    if not src.exists():
+        return False
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dst)
+    return True
+
+
+def _mode_text(r: Results) -> str:
+    o = r.state.get("options") or {}
+    if not o:
+        return "Options unknown (no study.json)."
+    mode = "**quick** (reduced: a subset of the trials, fewer starts)" if o.get("quick") else "full"
+    workers = (f"Dask scheduler {o['scheduler']}" if o.get("scheduler")
+               else f"{o.get('workers')} worker process(es)")
+    return (f"Mode: {mode}; animals {', '.join(r.animals)}; identification with "
+            f"{o.get('starts')} dynamic and {o.get('static_starts')} static start(s), at most "
+            f"{o.get('max_rounds')} static/dynamic rounds, {_procedure_text(o)}, "
+            f"seed {o.get('seed')}; {workers}.")
+
+
+def _procedure_text(o: dict) -> str:
+    """How the identification ended (the joint fit or the alternation alone) and its
+    stage 2's steps, from the study's options, as the identification applies them
+    (:meth:`IdentifySettings.applied`; a study's options may lack the newer keys)."""
+    spp = o.get("samples_per_step") or 1
+    steps = (f"stage 2's sensitivity passes over up to {spp} samples per step" if spp > 1
+             else "one collocation step per sample")
+    a = IdentifySettings(joint=bool(o.get("joint", False)), joint_dxi=o.get("joint_dxi"),
+                         max_rounds=o.get("max_rounds") or 0,
+                         joint_single_pass=bool(o.get("joint_single_pass", False)),
+                         refine_solver=o.get("refine_solver") or "ipopt").applied()
+    if not a.joint:
+        return f"the alternation alone, {steps}"
+    if a.joint_dxi is None:
+        how = "on the default grid"
+    elif a.joint_single_pass:
+        how = f"in one pass on Δξ = {a.joint_dxi:g} h ({a.refine_solver})"
+    else:
+        how = f"then again on Δξ = {a.joint_dxi:g} h ({a.refine_solver})"
+    return f"then the joint fit of all parameters {how}, {steps}"
+
+
+class _Report:
+    """The blocks of a report being built, and the figure and table files written for it."""
+
+    def __init__(self, r: Results, fig_dir: Path, tab_dir: Path):
+        self.r, self.fig_dir, self.tab_dir = r, fig_dir, tab_dir
+        self.blocks: list[Block] = []
+        self.figs: list[Path] = []
+        self.tabs: list[Path] = []
+
+    def rel(self, p) -> str:
+        return str(Path(p).relative_to(self.r.out))
+
+    def add(self, *blocks: Block) -> None:
+        self.blocks += blocks
+
+    def figure(self, path: Path, caption: str) -> None:
+        self.figs.append(Path(path))
+        self.add(F(self.rel(path), caption))
+
+    def table(self, table: tuple, caption: str, csv_name: str, csv_header=None) -> None:
+        """A table ``(headers, rows, csv rows)`` of :mod:`.tables`: its block, and its CSV
+        file ``tables/csv_name`` (``csv_header``, by default the table's headers)."""
+        h, rows, csv_rows = table
+        self.add(T(h, rows, caption))
+        self.tabs.append(write_csv(self.tab_dir / csv_name, h if csv_header is None else csv_header,
+                                   csv_rows))
+
+
+def _intro(b: _Report) -> None:
+    r, st = b.r, b.r.state
+    prov = st.get("provenance") or {}
+    b.add(H(1, TITLE))
+    b.add(P(f"Data: `{st.get('data', '?')}`"
+            + (f" (the study ran on its subset `{st['work_data']}`)"
+               if st.get("work_data") and st.get("work_data") != st.get("data") else "")
+            + f". Written {time.strftime('%Y-%m-%d %H:%M')} by huxley_casadi "
+            f"{prov.get('package_version', '?')} (CasADi {prov.get('casadi_version', '?')})."))
+    b.add(P(_mode_text(r)))
+    if (st.get("options") or {}).get("quick"):
+        b.add(P("This is the **quick** study: it runs the whole pipeline on a subset of each "
+                "animal's trials with one start per fit. Its numbers show the pipeline "
+                "works; they are not the article's procedure (fewer trials constrain the "
+                "dynamic parameters less). Run without `--quick` for the full study."))
+    if r.virtual:
+        dp = r.data_provenance
+        b.add(P(f"Virtual data: generated by {dp.get('generator', '?')} "
+                f"{dp.get('generator_version', '')} (seed {dp.get('seed', '?')}), so the "
+                f"truth parameters are known and the recovered ones are set against them. "
+                f"The virtual animals' dynamic parameters are the article's Table 3, so "
+                f"'article' rows are also the truth there."))
+    errs = st.get("errors") or []
+    if errs:
+        b.add(H(2, "Failures"))
+        b.add(L(f"{'animal ' + str(e['animal']) + ': ' if e.get('animal') else ''}"
+                f"{e['stage']} ({e['kind']}): {e['message']}" for e in errs))
+    b.add(H(2, "Summary: this study against the article"))
+    b.add(T(*tb.summary_table(r)))
+
+
+def _static(b: _Report) -> None:
+    """Table 2 and Fig. 2."""
+    r = b.r
+    b.add(H(2, "Static parameters (the article's Table 2) and Fig. 2"))
+    if r.identification:
+        b.table(tb.table2(r), "Static parameters per animal (docs/model.md §8 step 1); RMSE of "
+                "the passive and active window means in % of F_max.",
+                "table2_static.csv", tb.TABLE2_CSV_HEADER)
+    if r.checks:
+        b.figure(figure2(r.checks, b.fig_dir / "fig2_force_length.png"),
+                 "Fig. 2: force–length data (symbols) and the fitted model (lines) of every "
+                 "animal.")
+
+
+def _starts(r: Results) -> list[str]:
+    """Per animal, its dynamic starts: status, iterations and RMSE, and the wall time."""
+    out = []
+    for a, d in r.ordered(r.identification):
+        ss = d.get("starts") or []
+        nf = sum(bool(s.get("failed")) for s in ss)
+        parts = [f"animal {a}: {len(ss)} dynamic start(s), {nf} failed"]
+        parts += [f"{s.get('status')} ({s.get('iterations')} it, RMSE "
+                  f"{fmt(s.get('rmse_rel'))} %)" for s in ss]
+        parts.append(f"wall time {fmt((d.get('provenance') or {}).get('wall_time'), 3)} s")
+        out.append("; ".join(parts))
+    return out
+
+
+def _dynamic(b: _Report) -> None:
+    """Table 3, the starts, identifiability and, on virtual data, the recovery."""
+    r = b.r
+    b.add(H(2, "Dynamic parameters (the article's Table 3)"))
+    if r.identification:
+        b.table(tb.table3(r), "Dynamic parameters per animal (docs/model.md §8 step 2) beside "
+                "the article's values; RMSE_rel of Eqn 14 over the sinusoid and "
+                "force–frequency trials.", "table3_dynamic.csv", tb.TABLE3_CSV_HEADER)
+        b.add(H(3, "Starts"), L(_starts(r)))
+        weak = tb.weak_directions(r)
+        b.add(H(3, "Identifiability (Fisher information at the optimum)"))
+        b.add(P("Combinations of log-parameters whose standard error exceeds 0.1 (about "
+                "10 %): the data determine them poorly (the article suspects an "
+                "f1–τ_act–κ redundancy)." if weak else
+                "No parameter combination has a standard error above 0.1 in log units."))
+        if weak:
+            b.add(L(weak))
+    if r.virtual and r.identification:
+        b.add(H(3, "Recovered against truth (virtual data)"))
+        b.table(tb.recovery_table(r), f"Recovered / truth − 1 in %, with the relative "
+                f"standard error from the Fisher information in brackets; bold: outside "
+                f"{100 * tb.TOL_STATIC:.0f} % (static) or {100 * tb.TOL_DYNAMIC:.0f} % "
+                f"(dynamic). 'RMSE_rel truth': the truth parameters on the same trials (the "
+                f"noise floor; the fit should be within {tb.TOL_RMSE_PP} percentage points).",
+                "recovery.csv", tb.RECOVERY_CSV_HEADER)
+
+
+def _crossval(b: _Report) -> None:
+    """Table 4 and its heatmap."""
+    cv = b.r.crossval
+    b.add(H(2, "Cross-validation (the article's Table 4)"))
+    if not cv:
+        b.add(P("Not run: cross-validation needs at least two identified animals."))
+        return
+    b.table(tb.table4(cv), "RMSE_rel [% of the target's F_max] of each animal's dynamic "
+            "trials (rows) simulated with each animal's dynamic parameters (columns), the "
+            "target's static parameters kept; the diagonal is the own fit.",
+            "table4_crossval.csv")
+    b.add(P(f"Off-diagonal mean {fmt(cv.get('off_diagonal_mean'))} % (s.d. "
+            f"{fmt(cv.get('off_diagonal_sd'))} %); article: "
+            f"{tb.PUBLISHED['crossval'][0]} % (s.d. {tb.PUBLISHED['crossval'][1]} %)."))
+    if cv.get("failures"):
+        b.add(L(cv["failures"]))
+    if cv.get("warnings"):
+        b.add(P("The simulations warned:"), L(cv["warnings"]))
+    b.figure(figure_crossval(cv, b.fig_dir / "table4_crossval.png"), "Table 4 as a heatmap.")
+
+
+def _energetics(b: _Report) -> None:
+    """Table 5, the per-condition table, Fig. 4 and each animal's Fig. 3."""
+    r = b.r
+    b.add(H(2, "Energetics (the article's Table 5), Fig. 3 and Fig. 4"))
+    if not r.energetics:
+        b.add(P("Not run: no energetics results (an animal needs metabolic trials with "
+                "blebbistatin ones)."))
+        return
+    b.table(tb.table5(r), "c1, c2 [J kg⁻¹ per unit normalised flux], c3 [W kg⁻¹] ± standard "
+            "error (c ≥ 0; the unconstrained Moore–Penrose value in brackets where c2 sits "
+            "at 0); P_met RMSE over the pre-blebbistatin trials. The article's c1, c2 use "
+            "another normalisation: compare c2/c1 and c3.",
+            "table5_energetics.csv", tb.TABLE5_CSV_HEADER)
+    h, rows = tb.conditions_table(r)
+    if rows:
+        b.add(T(h, rows, "Per condition, across animals (mean ± s.d. of the within-animal "
+                         "means); efficiency = net work / metabolic energy of the first "
+                         "cycle."))
+    res = [e for _, e in r.ordered(r.energetics)]
+    b.figure(figure4(res, b.fig_dir / "fig4_metabolic.png",
+                     title="Fig. 4: predicted against measured metabolic power"),
+             "Fig. 4: predicted against measured mean metabolic power, a symbol per "
+             "condition, a colour per animal (open: after blebbistatin), the identity line, "
+             "per-animal RMSE.")
+    for a in r.animals:
+        dst = b.fig_dir / f"fig3_animal_{a}.png"
+        if _copy(r.out / "energetics" / f"energetics_{a}_fig3.png", dst):
+            b.figure(dst, f"Fig. 3, animal {a}: length, measured and modelled force, and the "
+                          f"modelled metabolic power (cross-bridges dashed, activation solid).")
+
+
+def _provenance(b: _Report) -> None:
+    """Options, versions, wall times and where the files are."""
+    r, st = b.r, b.r.state
+    prov = st.get("provenance") or {}
+    b.add(H(2, "Provenance and files"))
+    tm = st.get("timings") or {}
+    items = [f"options: `{json.dumps(st.get('options') or {}, sort_keys=True)}`",
+             f"versions: huxley_casadi {prov.get('package_version', '?')}, CasADi "
+             f"{prov.get('casadi_version', '?')}, NumPy {prov.get('numpy_version', '?')}, SciPy "
+             f"{prov.get('scipy_version', '?')}, Python {prov.get('python_version', '?')}"]
+    if tm:
+        items.append("wall time: " + ", ".join(f"{k} {fmt(v, 4)} s" for k, v in tm.items()))
+    for a, t in sorted((st.get("tasks") or {}).items(), key=lambda kv: animal_key(kv[0])):
+        items.append(f"animal {a}: " + ", ".join(
+            f"{k} {v.get('status')} ({fmt(v.get('wall_time'), 3)} s)"
+            for k, v in (t.get("stages") or {}).items()))
+    if r.virtual:
+        dp = r.data_provenance
+        items.append(f"virtual laboratory: seed {dp.get('seed')}, generator "
+                     f"{dp.get('generator_version')}, package {dp.get('package_version')}, "
+                     f"c1/c2 factor {dp.get('c12_factor')}")
+    items.append("per-animal results: `identification/animal_K.json` (and CSV), "
+                 "`energetics/energetics_K.json` (and tables, Fig. 3, work loops), "
+                 "`checks/checks_K.json`, `crossval/`; progress logs in `logs/`")
+    items.append("tables of this report (CSV, SI units): "
+                 + ", ".join(f"`{b.rel(p)}`" for p in b.tabs))
+    b.add(L(items))
+
+
+#: the report's sections, in order
+SECTIONS = (_intro, _static, _dynamic, _crossval, _energetics, _provenance)
+
+
+def build(r: Results, fig_dir: Path, tab_dir: Path) -> tuple[list[Block], list[Path], list[Path]]:
+    """The report's blocks, and the figure and table files written for it."""
+    b = _Report(r, fig_dir, tab_dir)
+    for section in SECTIONS:
+        section(b)
+    return b.blocks, b.figs, b.tabs
+
+
+def write_report(out) -> dict:
+    """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` in the study
+    directory ``out``; returns ``dict(markdown, html, figures, tables)`` (paths)."""
+    r = load_results(out)
+    fig_dir, tab_dir = r.out / "figures", r.out / "tables"
+    fig_dir.mkdir(exist_ok=True)
+    tab_dir.mkdir(exist_ok=True)
+    blocks, figs, tabs = build(r, fig_dir, tab_dir)
+    md = r.out / "report.md"
+    md.write_text(to_markdown(blocks))
+    page = r.out / "report.html"
+    page.write_text(to_html(blocks, TITLE))
+    return dict(markdown=md, html=page, figures=[Path(p) for p in figs],
+                tables=[Path(p) for p in tabs])

@@ -1,0 +1,310 @@
+"""The collocation path of a simulation: Radau IIA on a moving bond-length window
+(``collocation.RadauStepper`` / ``collocation_loop.LoopStepper``), the steps
+``mapaccum``-ed over the trial's integration grid, with adaptive substeps, a fast and a
+robust stepper tier, and compiled forward sensitivities (optionally over several samples
+per step: :mod:`.plan`).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .. import elements
+from ..collocation import RadauStepper
+from ..grid import BondGrid
+from ..model import HuxleyModel
+from ..parameters import Parameters
+from ..trial import Trial
+from .base import Backend
+from .plan import MAX_DRIFT, MergePlan, force_rows
+from .result import RESIDUAL_TOL, SimulationError
+from .steps import (CHORD_ITERATIONS, NEWTON_ITERATIONS, _run_chunked, _sens_trajectory,
+                    _stepper, _trajectory)
+
+#: a Newton residual (× F_max) above this is divergence, cured by shorter steps; below it
+#: the next stepper tier (more iterations) is tried
+DIVERGED = 1e-5
+MAX_PASSES = 8
+MAX_SUBSTEPS = 512
+
+
+def substep_grid(g: np.ndarray, substeps: np.ndarray) -> np.ndarray:
+    """The times of ``g`` with interval i cut into ``substeps[i]`` equal steps: the points
+    of ``np.linspace(g[i], g[i + 1], m + 1)[:-1]``, bit for bit (k·(Δ/m) + g[i], linspace's
+    arithmetic), then g[-1] (test). Written out over all intervals at once: one call of
+    linspace per interval would make building a Simulator take ≈ 50 ms per trial of
+    animal 9 (1.4 s for its 27 dynamic trials, against 0.05 s)."""
+    m = np.asarray(substeps, dtype=int)
+    base = np.repeat(np.arange(m.size), m)
+    k = np.arange(base.size) - np.repeat(np.cumsum(m) - m, m)
+    step = (g[1:] - g[:-1]) / m
+    return np.concatenate([k * step[base] + g[base], g[-1:]])
+
+
+class CollocationBackend(Backend):
+    """A trial's collocation runs and sensitivity passes (the options are
+    :class:`~huxley_casadi.simulation.Simulator`'s).
+
+    ``substeps[i]``: the equal steps base interval i is integrated in (refined where a
+    step moved the material points too far or Newton failed, and kept for later runs);
+    ``Ustep`` the steps' inputs; ``settled``: a run succeeded with the fast stepper;
+    ``plan``: the multi-sample steps of the sensitivity passes (None for one sample per
+    step)."""
+
+    method = "collocation"
+
+    def __init__(self, trial: Trial, pulse_width: float, *, dxi: float, x_lo: float,
+                 x_hi: float, max_shift: int, newton: str, jit: bool, samples_per_step: int,
+                 layout: str):
+        super().__init__(trial, pulse_width, dxi, x_lo, x_hi)
+        self.max_shift, self.newton, self.jit = max_shift, newton, jit
+        self.samples_per_step, self.layout = samples_per_step, layout
+        self.plan = (MergePlan(trial, pulse_width, self.base_grid, self.base_index,
+                               samples_per_step) if samples_per_step > 1 else None)
+        self.substeps = np.ones(self.base_grid.size - 1, dtype=int)
+        self.settled = False
+        self._n_window = BondGrid(dxi, x_lo, x_hi).n_points
+        self.stepper = self._get_stepper(newton)
+        self.model = self.stepper.model
+        self.set_substeps(self.substeps)
+
+    # -- steppers and the time grid -----------------------------------------------------
+    def _get_stepper(self, newton: str) -> RadauStepper:
+        return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, newton,
+                        "all", NEWTON_ITERATIONS, CHORD_ITERATIONS, 1, self.layout)
+
+    @property
+    def sens_stepper(self) -> RadauStepper:
+        """The stepper of the sensitivity passes: force outputs only (the energetics
+        outputs are neither needed nor differentiated)."""
+        return _stepper(self._n_window, self.dxi, self.x_lo, self.max_shift, "unrolled",
+                        "force", self.stepper.iterations, self.stepper.chord,
+                        self.samples_per_step, self.layout)
+
+    def _tiers(self):
+        """Steppers tried in turn: fast (``NEWTON_ITERATIONS`` Newton iterations, and
+        extra ones on the steps that need them), robust (CasADi rootfinder)."""
+        if self.stepper.newton == "rootfinder":
+            return [self.stepper]
+        return [self.stepper, self._get_stepper("rootfinder")]
+
+    def set_substeps(self, substeps: np.ndarray):
+        """Integrate base interval i in ``substeps[i]`` equal steps (outputs unchanged)."""
+        self.substeps = np.asarray(substeps, dtype=int)
+        self.grid = substep_grid(self.base_grid, self.substeps)
+        starts = np.concatenate([[0], np.cumsum(self.substeps)])
+        self.sample_index = starts[self.base_index]
+        self.U = self.trial.interval_inputs(self.grid, self.pulse_width)
+        Ustep = self.U.copy()
+        Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
+        self.Ustep = Ustep
+
+    def _refinement(self, z_end: np.ndarray, Y: np.ndarray, z0: float, stepper,
+                    params) -> np.ndarray | None:
+        """New substeps where a step moved the material points farther than
+        :data:`MAX_DRIFT` (the rates are not resolved), Newton did not converge or the
+        window lagged; None when every step is fine. ``z_end``: l̃_CE at the end of every
+        step, ``Y`` the step outputs."""
+        names = stepper.output_names
+        z = np.concatenate([[z0], z_end])
+        drift = np.abs(np.diff(z)) * params.s_opt / (2 * params.h)      # units of h
+        nres = Y[names.index("newton_res")]
+        lag = Y[names.index("lag")]
+        # a diverged Newton (not one converging slowly at a kink) or a lagging window: the
+        # step is too long for the motion
+        failed = ~(nres <= DIVERGED) | ~(lag <= stepper.band)
+        bad = failed | (drift > MAX_DRIFT)
+        if not bad.any():
+            return None
+        if failed.any():   # after a failure the states are garbage: refine up to it only
+            first = int(np.argmax(failed))
+            bad[first + 40:] = False
+        factor = np.where(failed, 4, np.ceil(np.nan_to_num(drift / MAX_DRIFT, nan=4.0, posinf=4.0)))
+        factor = np.where(bad, np.maximum(factor, 2), 1)
+        base_of = np.repeat(np.arange(self.substeps.size), self.substeps)
+        need = np.ones(self.substeps.size)
+        np.maximum.at(need, base_of, factor)
+        new = np.minimum(self.substeps * need.astype(int), MAX_SUBSTEPS)
+        return None if np.array_equal(new, self.substeps) else new
+
+    # -- plain runs ---------------------------------------------------------------------
+    def run(self, params: Parameters):
+        z0, g0 = self.initial_state(params)
+        return self._run(params, z0, g0, params.to_vector())
+
+    def _run(self, params, z0, g0, p):
+        """Fast stepper with adaptive substeps; the robust stepper if that fails."""
+        stats: dict = {"newton": self.stepper.newton}
+        X0 = self.stepper.initial_state(z0, g0, params)
+        tiers = self._tiers()
+        # always from the fast tier: that a trial needed the robust one at some parameter
+        # values (a fit's far start) says nothing of the next ones, and the robust tier
+        # runs in CasADi's virtual machine, which a fit would then pay at every evaluation
+        # (and for finite-difference gradients: it has no compiled sensitivities)
+        for stepper in tiers:
+            if not stepper.accepts(params):
+                stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
+                continue
+            for attempt in range(MAX_PASSES + 1):
+                jit = self.jit and stepper.newton == "unrolled"
+                Y, z_end = _run_chunked(lambda n: _trajectory(stepper, n, jit), X0, self.Ustep,
+                                        p, self.model.N + 1)
+                new = (self._refinement(z_end, Y, z0, stepper, params)
+                       if attempt < MAX_PASSES
+                       else None)
+                if new is None:
+                    break
+                self.set_substeps(new)
+            names = stepper.output_names
+            nres = Y[names.index("newton_res")]
+            if np.all(nres <= RESIDUAL_TOL) and np.all(Y[names.index("lag")] <= stepper.band):
+                stats["newton"] = stepper.newton
+                stats["iterations"] = (stepper.iterations, stepper.chord)
+                stats["newton_extra"] = int(np.sum(Y[names.index("newton_extra")]))
+                self.settled = stepper is tiers[0]
+                break
+            stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
+                                 f"{int(self.substeps.sum())} steps")
+        stats["steps"] = int(self.grid.size - 1)
+        y0 = np.asarray(self.model.output_function(
+            np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[self.model.N + 2], p)).ravel()
+        Y = np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]])
+        return Y, stats
+
+    # -- symbolic use -------------------------------------------------------------------
+    def symbolic_outputs(self, p: ca.MX, params: Parameters) -> ca.MX:
+        z0 = self.rest_z(p, params)
+        g0 = p[Parameters.NAMES.index("gamma_rest")]
+        mdl = self.model
+        k = p[Parameters.NAMES.index("s_opt")] / (2 * p[Parameters.NAMES.index("h")]
+                                                  * p[Parameters.NAMES.index("l_ce_opt")])
+        l_opt = p[Parameters.NAMES.index("l_ce_opt")]
+        c0 = k * z0 * l_opt - mdl.grid.x_lo
+        X0 = ca.vertcat(ca.MX.zeros(mdl.N), g0, z0, c0, 0, 0, 0)
+        # the SX trajectory (a compiled one has no derivatives)
+        _, Y = self.stepper.trajectory(self.grid.size - 1)(X0, self.Ustep, p)
+        y0 = mdl.output_function(ca.vertcat(ca.MX.zeros(mdl.N), g0), z0, self.U[3, 0], c0, p)
+        Y = ca.horzcat(y0, Y[: len(HuxleyModel.OUTPUTS), :])
+        return Y[:, self.sample_index.tolist()]
+
+    # -- sensitivities ------------------------------------------------------------------
+    def sensitivities(self, params: Parameters, names: tuple):
+        """The compiled sensitivity trajectory on the current integration grid. A nominal
+        run first fixes the substeps and the stepper tier the trial needs — but only when
+        this simulator has not run yet, or when the sensitivity run shows that the grid
+        does not suit these parameters (a step drifted too far or did not converge): in
+        an optimisation the parameters change little between evaluations, so the
+        sensitivity pass alone usually suffices."""
+        z0, g0 = self.initial_state(params)
+        p = params.to_vector()
+        plan = self.plan
+        merged = plan is not None
+        # (multi-sample steps are grouped from, and checked against, such a run)
+        if not self.settled or (merged and plan.steps is None):
+            self._nominal_for_sensitivities(params, z0, g0, p)
+        renominal = done = False
+        drift = np.zeros(1)
+        for attempt in range(MAX_PASSES + 2 if merged else 2):
+            stepper = self.sens_stepper
+            X0 = stepper.initial_state(z0, g0, params)
+            S0 = self.initial_sensitivity(params, z0, names)
+            if merged and plan.steps is None:
+                plan.build(self.substeps)
+            U = plan.steps["U"] if merged else self.Ustep
+            Y, z_end = _run_chunked(lambda n: _sens_trajectory(stepper, names, n, self.jit),
+                                    stepper.sens_state(X0, S0), U, p,
+                                    self.model.N + 1)
+            onames = stepper.output_names
+            nres = Y[onames.index("newton_res")]
+            lag = Y[onames.index("lag")]
+            ok = np.all(nres <= RESIDUAL_TOL) and np.all(lag <= stepper.band)
+            if merged:
+                drift = np.abs(np.diff(np.concatenate([[z0], z_end]))) * params.s_opt / (2 * params.h)
+                bad = ~(nres <= RESIDUAL_TOL) | ~(lag <= stepper.band) | ~(drift <= MAX_DRIFT)
+                if not bad.any():
+                    # converged; now the accuracy against one step per sample, once per
+                    # such run: split the steps that are off, or accept
+                    rows = force_rows(onames, self.samples_per_step)
+                    if not plan.split(plan.off_reference(Y, rows, params, p)):
+                        plan.reference = None
+                        done = True
+                        break
+                    plan.build(self.substeps)
+                    continue
+                if plan.split(bad):     # multi-sample steps failed: one per sample there
+                    plan.build(self.substeps)
+                    continue
+                if renominal:
+                    break
+                # single-sample steps failed: the grid itself needs refining for these values
+                self._nominal_for_sensitivities(params, z0, g0, p)
+                plan.build(self.substeps)
+                renominal = True
+                continue
+            if ok and self._refinement(z_end, Y, z0, stepper, params) is None:
+                done = True
+                break
+            if attempt == 0:
+                self._nominal_for_sensitivities(params, z0, g0, p)
+        if not done:
+            more = f", drift {np.nanmax(drift):.3g} h" if merged else ""
+            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities: Newton "
+                                  f"residual {np.nanmax(nres):.3g} or window lag "
+                                  f"{np.nanmax(lag):.3g} h{more} out of bounds")
+        force0 = self._force0(params, z0, g0, X0)
+        dforce0 = self._dforce0(params, z0, S0, names)
+        if merged:
+            return plan.outputs(Y, len(onames), force_rows(onames, self.samples_per_step),
+                                force0, dforce0)
+        force = np.concatenate([[force0], Y[0]])
+        dforce = np.vstack([dforce0, Y[len(onames):].T])
+        return force[self.sample_index], dforce[self.sample_index]
+
+    def _nominal_for_sensitivities(self, params, z0, g0, p):
+        Y, stats = self._run(params, z0, g0, p)
+        if self.plan is not None:
+            self.plan.record(Y, self.substeps, params, p)
+        if stats["newton"] != "unrolled":
+            raise SimulationError(f"trial {self.trial.name!r}: collocation sensitivities need "
+                                  f"the unrolled stepper; this run needed {stats['newton']} "
+                                  f"({stats.get('fallback', '')})")
+
+    def _force0(self, params, z0, g0, X0):
+        y0 = self.model.output_function(np.concatenate([X0[: self.model.N], [g0]]), z0,
+                                        self.U[3, 0], X0[self.model.N + 2], params.to_vector())
+        return float(y0[HuxleyModel.OUTPUTS.index("force")])
+
+    def _dforce0(self, params, z0, S0, theta: tuple):
+        """d F_SEE(t0)/dθ at rest: F_SEE depends on p and on z0 only (n = 0)."""
+        names = self.model.param_names
+        zs, ps = ca.SX.sym("z"), ca.SX.sym("p", len(names))
+        P = dict(zip(names, ca.vertsplit(ps)))
+        f = elements.see_force(float(self.U[3, 0]) - zs * P["l_ce_opt"], P["F_max"],
+                               P["l_see_slack"], P["eps_see"])
+        J = ca.Function("df0", [zs, ps], [ca.jacobian(f, ca.vertcat(zs, ps))])(z0, params.to_vector())
+        J = np.asarray(J).ravel()
+        dz = S0[self.model.N + 1]
+        idx = [names.index(n) for n in theta]
+        return J[0] * dz + J[1:][idx]
+
+    def initial_sensitivity(self, params: Parameters, z0: float, names: tuple) -> np.ndarray:
+        """dX0/dθ: n = 0, γ = γ_rest, l̃_CE from the passive balance, c from l̃_CE."""
+        mdl = self.model
+        N = mdl.N
+        pn = mdl.param_names
+        idx = [pn.index(n) for n in names]
+        zs, ps = ca.SX.sym("z"), ca.SX.sym("p", len(pn))
+        R = mdl.rest_residual(zs, float(self.U[3, 0]), ps)
+        Jf = ca.Function("dR", [zs, ps], [ca.jacobian(R, zs), ca.jacobian(R, ps)])
+        Rz, Rp = (np.asarray(v) for v in Jf(z0, params.to_vector()))
+        dz = -Rp.ravel()[idx] / Rz.item()
+        S0 = np.zeros((self.stepper.n_state, len(names)))
+        S0[N] = [1.0 if n == "gamma_rest" else 0.0 for n in names]
+        S0[N + 1] = dz
+        # c0 = (s_opt / 2h) z0 − x_lo
+        P = dict(zip(pn, ca.vertsplit(ps)))
+        c0 = P["s_opt"] / (2 * P["h"]) * zs
+        Jc = ca.Function("dc", [zs, ps], [ca.jacobian(c0, zs), ca.jacobian(c0, ps)])
+        cz, cp = (np.asarray(v) for v in Jc(z0, params.to_vector()))
+        S0[N + 2] = cz.item() * dz + cp.ravel()[idx]
+        return S0

@@ -1,0 +1,209 @@
+"""The :class:`Simulator` (built once per trial, re-run with new parameters), the
+convenience function :func:`simulate`, and the compile recipes of the collocation steps
+(:func:`step_recipes`, :func:`precompile`)."""
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+
+from ..grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
+from ..jit import compile_many, source_hash
+from ..parameters import DYNAMIC, Parameters
+from ..trial import Trial
+from .base import Backend
+from .collocation_backend import CollocationBackend
+from .idas_backend import IdasBackend
+from .result import SimulationResult, assemble, verify
+from .steps import (CHORD_ITERATIONS, DEFAULT_STEP_LAYOUT, NEWTON_ITERATIONS, STEP_LAYOUTS,
+                    _sens_step, _stepper)
+
+METHODS = ("collocation", "idas")
+
+
+def _delegated(name: str, doc: str) -> property:
+    return property(lambda self: getattr(self.backend, name), doc=doc)
+
+
+class Simulator:
+    """A trial's simulation, built once and re-run with any parameter values.
+
+    Parameters
+    ----------
+    trial : Trial
+    method : "collocation" or "idas"
+    dxi, x_lo, x_hi : bond-length grid spacing and extent (units of h); for
+        "collocation" the moving window, for "idas" the region kept covered by the fixed
+        grid over the trial's CE excursion (sized from ``params_for_grid``).
+    max_shift : collocation: largest re-anchoring per step, in cells.
+    newton : collocation: "unrolled" (fast, pruned; falls back to "rootfinder" for a run
+        whose Newton residual or window lag is out of bounds) or "rootfinder" (robust).
+    jit : collocation: compile the step with the C compiler (cached on disk, see jit.py).
+    samples_per_step : collocation sensitivities (fitting): a step may span up to this
+        many sampling intervals where the material points move little (at most
+        ``plan.MAX_DRIFT`` over the step) and no stimulus edge lies inside; the force at
+        the samples inside comes from the step's collocation polynomial. ``run`` (every
+        output, the force balance solved at every sample) always steps once per sample.
+        See docs/numerics.md, "Steps over several samples".
+    layout : collocation: the layout of the fast steps, plain and with sensitivities:
+        "loop" (``collocation_loop.LoopStepper``, the default
+        :data:`~huxley_casadi.simulation.steps.DEFAULT_STEP_LAYOUT`) or "unrolled"
+        (``collocation.RadauStepper``); the same numbers within rounding.
+    idas_options : extra options for CasADi's IDAS.
+    params_for_grid : IDAS only: the parameters whose CE excursion the fixed grid covers
+        (default: those of the first run).
+
+    The integration itself is the ``backend``'s (:class:`CollocationBackend` or
+    :class:`IdasBackend`), chosen by ``method``.
+    """
+
+    def __init__(self, trial: Trial, method: str = "collocation", *, dxi: float = DEFAULT_DXI,
+                 x_lo: float = DEFAULT_X_LO, x_hi: float = DEFAULT_X_HI, max_shift: int = 63,
+                 idas_options: dict | None = None, pulse_width: float | None = None,
+                 params_for_grid: Parameters | None = None, newton: str = "unrolled",
+                 jit: bool = True, samples_per_step: int = 1,
+                 layout: str = DEFAULT_STEP_LAYOUT):
+        if method not in METHODS:
+            raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+        if not isinstance(trial, Trial):
+            raise TypeError(f"trial must be a Trial, got {type(trial).__name__}")
+        if layout not in STEP_LAYOUTS:
+            raise ValueError(f"layout {layout!r}: expected one of {', '.join(STEP_LAYOUTS)}")
+        if int(samples_per_step) != samples_per_step or samples_per_step < 1:
+            raise ValueError(f"samples_per_step {samples_per_step!r}: expected a whole "
+                             "number ≥ 1")
+        self.trial = trial
+        self.method = method
+        self.dxi, self.x_lo, self.x_hi = float(dxi), float(x_lo), float(x_hi)
+        BondGrid(self.dxi, self.x_lo, self.x_hi)  # validates
+        self.max_shift = int(max_shift)
+        self.newton = newton
+        self.jit = bool(jit)
+        self.samples_per_step = int(samples_per_step)
+        self.layout = layout
+        self.idas_options = dict(idas_options or {})
+        self.pulse_width = pulse_width if pulse_width is not None else Parameters().pulse_width
+        grid = dict(dxi=self.dxi, x_lo=self.x_lo, x_hi=self.x_hi)
+        t0 = time.perf_counter()
+        self.backend: Backend
+        if method == "collocation":
+            self.backend = CollocationBackend(
+                trial, self.pulse_width, **grid, max_shift=self.max_shift, newton=newton,
+                jit=self.jit, samples_per_step=self.samples_per_step, layout=layout)
+        else:
+            self.backend = IdasBackend(trial, self.pulse_width, **grid,
+                                       options=self.idas_options)
+            if params_for_grid is not None:
+                self.backend.build(params_for_grid)
+        self.build_time = time.perf_counter() - t0
+
+    model = _delegated("model", "The model of the bond-length grid integrated.")
+    grid = _delegated("grid", "The integration grid (samples, stimulus edges, substeps).")
+    sample_index = _delegated("sample_index", "The samples' places in :attr:`grid`.")
+    base_grid = _delegated("base_grid", "The samples and stimulus edges.")
+    base_index = _delegated("base_index", "The samples' places in :attr:`base_grid`.")
+    U = _delegated("U", "The per-interval inputs of :attr:`grid` (Trial.interval_inputs).")
+    n_states = _delegated("n_states", "Differential and algebraic states of the DAE.")
+    # collocation only
+    stepper = _delegated("stepper", "The fast (or the requested robust) plain stepper.")
+    sens_stepper = _delegated("sens_stepper", "The stepper of the sensitivity passes.")
+    substeps = _delegated("substeps", "The equal steps of every base interval.")
+    Ustep = _delegated("Ustep", "The steps' inputs (:attr:`U` with dt for t_k).")
+
+    def _check_params(self, params: Parameters):
+        if params.pulse_width != self.pulse_width:
+            raise ValueError(f"trial {self.trial.name!r}: the simulator was built for pulse width "
+                             f"{self.pulse_width} s, parameters have {params.pulse_width} s")
+
+    def initial_state(self, params: Parameters):
+        """(l̃_CE, γ) at rest at the trial's start."""
+        return self.backend.initial_state(params)
+
+    def run(self, params: Parameters) -> SimulationResult:
+        """Simulate with ``params``; raises :class:`SimulationError` on a failed solve."""
+        self._check_params(params)
+        self.build_time += self.backend.prepare(params)
+        t0 = time.perf_counter()
+        Y, stats = self.backend.run(params)
+        wall = time.perf_counter() - t0
+        result = assemble(self.trial, self.method, Y[:, self.backend.sample_index],
+                          self.n_states, wall, stats)
+        verify(result, params)
+        return result
+
+    def symbolic_outputs(self, p: ca.MX, params: Parameters) -> ca.MX:
+        """Outputs on the sample times as an MX expression of the parameter vector ``p``.
+
+        The initial state depends on ``p`` through a rootfinder on the passive balance, so
+        derivatives with respect to static parameters are right too. ``params`` gives the
+        numeric values used for the structural choices (IDAS grid extent).
+        """
+        return self.backend.symbolic_outputs(p, params)
+
+    def sensitivities(self, params: Parameters, names=DYNAMIC):
+        """Force on the samples [N] and its forward sensitivities d force / d θ
+        (n_samples × len(names)) for the parameters named in ``names``.
+
+        Collocation: the compiled implicit-function sensitivity step
+        (RadauStepper.sensitivity_step). IDAS: CasADi's forward sensitivities of the
+        integrator (the Jacobian of the symbolic outputs).
+        """
+        names = tuple(names)
+        unknown = set(names) - set(Parameters.NAMES)
+        if unknown:
+            raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
+        self._check_params(params)
+        return self.backend.sensitivities(params, names)
+
+
+def simulate(params: Parameters, trial: Trial, method: str = "collocation", **options) -> SimulationResult:
+    """Simulate ``trial`` with ``params`` (docs/model.md §6) and return its outputs.
+
+    ``method`` is "collocation" (Radau IIA, moving window) or "idas"; ``options`` go to
+    :class:`Simulator` (``dxi``, ``x_lo``, ``x_hi``, ``max_shift``, ``idas_options``).
+    """
+    if not isinstance(params, Parameters):
+        raise TypeError(f"params must be Parameters, got {type(params).__name__}")
+    sim = Simulator(trial, method, pulse_width=params.pulse_width, params_for_grid=params
+                    if method == "idas" else None, **options)
+    return sim.run(params)
+
+
+def step_recipes(sens_groups=(), dxi: float = DEFAULT_DXI, *, x_lo: float = DEFAULT_X_LO,
+                 x_hi: float = DEFAULT_X_HI, max_shift: int = 63,
+                 samples_per_step: int = 1, layout: str = DEFAULT_STEP_LAYOUT) -> list:
+    """The compile recipes (:func:`jit.compile_many`) of the collocation steps that a
+    :class:`Simulator` with default options (and ``samples_per_step``, ``layout``) loads
+    on this grid: the step, and for each tuple of parameter names in ``sens_groups`` the
+    sensitivity step with respect to them. Sensitivity steps come first (they take the
+    compiler longest)."""
+    dxi, x_lo = float(dxi), float(x_lo)
+    n = BondGrid(dxi, x_lo, float(x_hi)).n_points
+
+    def stepper(outputs, samples=1):
+        # the arguments of CollocationBackend._get_stepper / sens_stepper: the same objects
+        return _stepper(n, dxi, x_lo, int(max_shift), "unrolled", outputs, NEWTON_ITERATIONS,
+                        CHORD_ITERATIONS, samples, layout)
+
+    # "label | what else the code depends on" (the label is what progress messages show)
+    grid = f"{n}-point window, Δξ {dxi!r} h"
+    multi = f", {int(samples_per_step)} samples per step" if samples_per_step > 1 else ""
+    lay = f", {layout} layout" if layout != DEFAULT_STEP_LAYOUT else ""
+    more = f" | x_lo {x_lo!r}, max_shift {int(max_shift)}{lay}, sources {source_hash()}"
+    recipes = [(f"radau_sens_step d/d({', '.join(g)}), {grid}{multi}{more}",
+                lambda g=tuple(g): _sens_step(stepper("force", int(samples_per_step)), g))
+               for g in sens_groups]
+    # (the plain step always steps once per sample: run and simulate)
+    return recipes + [(f"radau_step, {grid}{more}", lambda: stepper("all").step)]
+
+
+def precompile(sens_groups=(), dxi: float = DEFAULT_DXI, *, jobs: int | None = None,
+               progress=None, **window) -> list[str]:
+    """Compile, side by side, the steps of :func:`step_recipes` (``window``: its x_lo,
+    x_hi, max_shift, samples_per_step, layout). What is in the cache is skipped without
+    building it, and a later Simulator only loads it. Call it before handing fits to
+    worker processes, which would otherwise each compile one step after another (or wait
+    for another's). ``jobs``: compilers at once (default: the CPUs). Returns the names of
+    the functions compiled."""
+    return compile_many(step_recipes(sens_groups, dxi, **window), jobs=jobs,
+                        progress=progress)

@@ -1,0 +1,111 @@
+"""The quick study's reduced recording: a few trials of the first animals.
+
+:data:`QUICK` is the reduced study of ``huxley-casadi study --quick``;
+:func:`quick_trials` picks an animal's trials for it and :func:`write_quick_data` writes
+the reduced recording the quick study works on.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+import h5py
+
+from ..io import Animal, load_animals, read_provenance, write_animals
+from ..records import file_sha256
+
+#: the file name of the quick study's recording in the study directory
+QUICK_DATA = "quick_data.h5"
+
+#: the reduced study of ``--quick``. One round: the static fit uses the literature prior
+#: of the dynamic parameters (problems.dynamic.PRIOR) and is not redone with the fitted
+#: ones, which biases F_max by the few per cent the 100-Hz plateau depends on τ_act,
+#: τ_deact and κ — acceptable for a demonstration, not for results.
+QUICK = dict(
+    starts=1,               # dynamic starts
+    static_starts=1,        # static starts
+    max_rounds=1,           # static/dynamic alternations
+    animals=2,              # the first animals of the file, unless --animals says otherwise
+    # per animal: the force–length trials nearest these offsets from l_MTC,opt [m] (the
+    # whole range, two of them long enough for passive force), the force–frequency trials
+    # nearest these stimulation rates [Hz], the con/ecc sinusoid pairs nearest these
+    # (amplitude [m], frequency [Hz]) conditions, and every metabolic trial
+    force_length_offsets=(-1.0e-3, -0.25e-3, 0.25e-3, 0.75e-3),
+    force_frequency_rates=(30.0, 100.0),
+    sinusoids=((0.25e-3, 2.0), (0.50e-3, 3.0)),
+    # one round leaves no place for the joint fit; one step per sample
+    samples_per_step=1, joint=False, joint_single_pass=False, refine_solver="ipopt",
+)
+
+
+def _nearest(trials, score):
+    return min(trials, key=lambda tr: (score(tr), tr.name)) if trials else None
+
+
+def quick_trials(trials: Sequence) -> list:
+    """The trials of one animal that the quick study keeps (see :data:`QUICK`).
+
+    Selection by kind and condition attributes (``meta``: ``offset``, ``pulse_rate``,
+    ``amplitude``, ``frequency``, ``phase``), so that it works on any recording: the
+    force–length trials nearest each offset of ``QUICK["force_length_offsets"]`` (all of
+    them when they carry no ``offset``); every metabolic trial; the force–frequency
+    trials nearest each rate of ``QUICK["force_frequency_rates"]``; per condition of
+    ``QUICK["sinusoids"]`` the nearest concentric and eccentric sinusoid. Trials without
+    an attribute count as farthest, ties go to the first name in sort order; protocol
+    order is kept.
+    """
+    keep = set()
+    fl = [tr for tr in trials if tr.kind == "force_length"]
+    if fl and all("offset" in tr.meta for tr in fl):
+        for off in QUICK["force_length_offsets"]:
+            keep.add(_nearest(fl, lambda t: abs(float(t.meta["offset"]) - off)).name)
+    else:
+        keep.update(tr.name for tr in fl)
+    ff = [tr for tr in trials if tr.kind == "force_frequency"]
+    for rate in QUICK["force_frequency_rates"]:
+        tr = _nearest(ff, lambda t: abs(float(t.meta.get("pulse_rate", math.inf)) - rate))
+        if tr is not None:
+            keep.add(tr.name)
+    sin = [tr for tr in trials if tr.kind == "sinusoid"]
+    for amp, freq in QUICK["sinusoids"]:
+        for phase in ("con", "ecc"):
+            cand = [t for t in sin if t.meta.get("phase") == phase] or sin
+            tr = _nearest(cand, lambda t: abs(float(t.meta.get("amplitude", math.inf)) - amp) / amp
+                          + abs(float(t.meta.get("frequency", math.inf)) - freq) / freq)
+            if tr is not None:
+                keep.add(tr.name)
+    return [tr for tr in trials if tr.kind == "metabolic" or tr.name in keep]
+
+
+def write_quick_data(data, out_path, animals) -> Path:
+    """Write the quick study's recording: ``animals`` (ids) of ``data`` with
+    :func:`quick_trials`, and ``data``'s provenance (the truth parameters of virtual data).
+
+    An existing file made from the same source (its SHA-256 is stored in the root
+    attribute ``source_sha256``) and with the same animals is kept as it is, so that the
+    identification checkpoints (keyed by the trial data) stay valid across reruns.
+    """
+    out_path = Path(out_path)
+    src_sha = file_sha256(data)
+    ids = ",".join(map(str, animals))
+    if out_path.exists():
+        try:
+            with h5py.File(out_path, "r") as f:
+                if (f.attrs.get("source_sha256") == src_sha and f.attrs.get("source_animals") == ids):
+                    return out_path
+        except OSError:
+            pass
+    full = load_animals(data, smooth_length=False)
+    reduced = []
+    for k in animals:
+        a = full[k]
+        reduced.append(Animal(id=a.id, mass=a.mass, fibre_length_rest=a.fibre_length_rest,
+                              temperature=a.temperature,
+                              notes=(a.notes + " " if a.notes else "") + "(quick-study subset)",
+                              trials=quick_trials(a.trials)))
+    write_animals(out_path, reduced, force=True, provenance=read_provenance(data) or None,
+                  attrs=dict(source=str(data), source_sha256=src_sha, source_animals=ids,
+                             quick_selection=json.dumps(QUICK)))
+    return out_path
