@@ -281,3 +281,23 @@ def test_across_animals_pools_repeats_first():
     assert con["activation_fraction_measured"] == pytest.approx(8 / 22, rel=1e-15)
     assert con["activation_fraction_measured_sd"] == pytest.approx(0.0, abs=1e-15)
     assert rows["bleb. con 0.25 mm 2 Hz"]["efficiency"] is None
+
+
+def test_python_api_gives_the_cli_numbers(lab, tmp_path, script_run):
+    """hc.fit_energetics from an IdentificationResult object gives the costs that the
+    command line gives from the same parameters as a file, and its result reads back."""
+    import huxley_casadi as hc
+
+    ident = hc.IdentificationResult(json.loads(lab["params"].read_text()))
+    res = hc.fit_energetics(lab["sub"], lab["id"], ident, out=tmp_path / "py")
+    assert cli.main(["energetics", "--data", str(lab["sub"]), "--animal", str(lab["id"]),
+                     "--params", str(lab["params"]), "--out", str(tmp_path / "cli"),
+                     "--quiet"]) == 0
+    d = json.loads((tmp_path / "cli" / f"energetics_{lab['id']}.json").read_text())
+    assert res.costs == {k: d[k] for k in ("c1", "c2", "c3")}
+    assert res.standard_errors == {k: d[f"{k}_se"] for k in ("c1", "c2", "c3")}
+    back = hc.EnergeticsResult.load(tmp_path / "py" / f"energetics_{lab['id']}.json")
+    assert back.costs == res.costs
+    P = hc.Parameters.from_result(lab["params"], energetics=back)
+    assert P.costs_known and (P.c1, P.c2, P.c3) == tuple(res.costs.values())
+    assert P.g2 == ident.parameters.g2

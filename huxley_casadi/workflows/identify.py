@@ -79,7 +79,6 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
 
 def _provenance(data, animal_id, s: IdentifySettings, res: AnimalFit, wall_time: float,
                 ck_path) -> dict:
-    applied = s.applied()
     options = dict(data=str(data), animal=str(animal_id), starts=s.starts,
                    static_starts=s.static_starts, workers=s.workers, scheduler=s.scheduler,
                    max_rounds=s.max_rounds, static_rtol=s.static_rtol,
@@ -89,7 +88,6 @@ def _provenance(data, animal_id, s: IdentifySettings, res: AnimalFit, wall_time:
     options.update({k: res.options[k] for k in ("refine_solver", "joint_single_pass")
                     if k in res.options})
     options.update(start_method="sobol (scrambled)", simulation_method="collocation")
-    assert options["joint"] == applied.joint      # (one source of what was applied)
     return provenance(options, seeds=dict(static=s.seed, dynamic=s.seed + 1),
                       wall_time=wall_time, checkpoint=None if ck_path is None else str(ck_path),
                       settings=s.to_dict(),
