@@ -43,8 +43,8 @@ from typing import Iterable
 
 import numpy as np
 
-from .io import (Animal, DataError, RawAnimal, RawTrial, Report, TRIAL_ATTRS, check_animal,
-                 to_animal, write_animals)
+from .io import (Animal, DataError, RawAnimal, RawTrial, Report, TRIAL_ATTRS, animal_id,
+                 check_animal, to_animal, write_animals)
 from .trial import Trial
 
 COLUMNS = ("t", "l_mtc", "force", "stim")
@@ -96,27 +96,44 @@ def _read_csv(path: Path, report: Report, animal: str, name: str):
     if not lines:
         err("file", "CSV file is empty")
         return None
-    header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
+    try:
+        header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
+    except csv.Error as e:
+        err("file", f"CSV header cannot be parsed ({e})")
+        return None
     missing = [c for c in COLUMNS if c not in header]
     if missing:
+        hint = (" (semicolon-separated: a decimal-comma export? use ',' between fields and "
+                "'.' for decimals)" if ";" in lines[0][1] else "")
         err(missing[0], f"column(s) {', '.join(missing)} missing from the header "
-                        f"(found: {', '.join(header)}; expected {', '.join(COLUMNS)})")
+                        f"(found: {_shorten(', '.join(header))}; expected "
+                        f"{', '.join(COLUMNS)}){hint}")
         return None
     extra = [h for h in header if h not in COLUMNS]
     if extra:
         report.warning(path, animal, name, extra[0], f"column(s) {', '.join(extra)} ignored")
     idx = [header.index(c) for c in COLUMNS]
+    try:
+        return _rows(lines, header, idx, err)
+    except csv.Error as e:
+        err("file", f"CSV file cannot be parsed ({e})")
+        return None
+
+
+def _rows(lines, header, idx, err):
     rows = []
     for lineno, row in zip((n for n, _ in lines[1:]), csv.reader(ln for _, ln in lines[1:])):
         if len(row) != len(header):
-            err("file", f"line {lineno}: {len(row)} fields, the header has {len(header)}")
+            hint = " (decimal comma?)" if len(row) > len(header) else ""
+            err("file", f"line {lineno}: {len(row)} fields, the header has {len(header)}{hint}")
             return None
         vals = []
         for c, j in zip(COLUMNS, idx):
             try:
                 vals.append(float(row[j]))
             except ValueError:
-                err(c, f"line {lineno}: {row[j].strip()!r} is not a number")
+                err(c, f"line {lineno}: {_shorten(row[j].strip())!r} is not a number"
+                       f"{_number_hint(row[j])}")
                 return None
         rows.append(vals)
     if not rows:
@@ -124,6 +141,26 @@ def _read_csv(path: Path, report: Report, animal: str, name: str):
         return None
     arr = np.array(rows, dtype=float)
     return {c: arr[:, k] for k, c in enumerate(COLUMNS)}
+
+
+def _shorten(text: str, n: int = 60) -> str:
+    return text if len(text) <= n else text[:n - 1] + "…"
+
+
+def _number_hint(cell: str) -> str:
+    """Why a cell that is not a number might be so, for the message."""
+    cell = cell.strip()
+    if "," in cell:
+        try:
+            float(cell.replace(",", "."))
+            return " (decimal comma? use '.' for decimals)"
+        except ValueError:
+            pass
+    try:
+        complex(cell)
+        return " (a complex number: a recording is real)"
+    except ValueError:
+        return ""
 
 
 def _units(manifest: dict, path: Path, report: Report, animal: str) -> dict[str, float] | None:
@@ -138,6 +175,10 @@ def _units(manifest: dict, path: Path, report: Report, animal: str) -> dict[str,
         if dim not in UNITS:
             report.error(path, animal, None, "units", f"unknown dimension {dim!r} (expected "
                                                       f"{', '.join(UNITS)})")
+            ok = False
+        elif not isinstance(unit, str):
+            report.error(path, animal, None, "units", f"the unit for {dim} must be a string, "
+                                                      f"not {type(unit).__name__}")
             ok = False
         elif unit not in UNITS[dim]:
             report.error(path, animal, None, "units", f"unit {unit!r} for {dim} is not accepted "
@@ -155,16 +196,33 @@ def _convert(key: str, value, factors: dict[str, float]):
     return float(value) * factors[dim]
 
 
-def read_manifest(path, report: Report) -> RawAnimal | None:
-    """Parse one manifest and its CSV files into a (converted, unchecked) RawAnimal."""
+def _outside(csv_path: Path, folder: Path) -> bool:
+    """Whether ``csv_path`` (symbolic links followed) lies outside ``folder``."""
+    try:
+        csv_path.resolve().relative_to(folder.resolve())
+        return False
+    except ValueError:
+        return True
+
+
+def read_manifest(path, report: Report, *, allow_outside: bool = False) -> RawAnimal | None:
+    """Parse one manifest and its CSV files into a (converted, unchecked) RawAnimal.
+
+    A CSV path that leaves the manifest's folder (``..``, an absolute path, a symbolic
+    link) is refused unless ``allow_outside``: a manifest from elsewhere does not get to
+    read, and echo in messages, any file the user can read.
+    """
     path = Path(path)
     report.files.append(str(path))
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
+        manifest = json.loads(path.read_text(encoding="utf-8-sig"))
     except FileNotFoundError:
         report.error(path, None, None, None, "manifest not found")
         return None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    except IsADirectoryError:
+        report.error(path, None, None, None, "manifest is a directory, not a file")
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
         report.error(path, None, None, None, f"manifest is not valid JSON ({e})")
         return None
     if not isinstance(manifest, dict):
@@ -202,7 +260,17 @@ def read_manifest(path, report: Report) -> RawAnimal | None:
         for k in e:
             if k not in TRIAL_KEYS:
                 report.warning(path, key, name, k, f"unknown trial key {k!r} stored as given")
-        cols = _read_csv(csv_path, report, key, name)
+                if not isinstance(e[k], (str, int, float)):
+                    report.error(path, key, name, k, f"{k} is {type(e[k]).__name__}: only "
+                                                     f"numbers, strings and booleans are stored")
+        if not allow_outside and _outside(csv_path, path.parent):
+            report.error(path, key, name, "file", f"CSV file {str(e['file'])!r} lies outside "
+                                                  f"the manifest's folder (refused; allow it "
+                                                  f"explicitly with allow_outside / "
+                                                  f"--allow-outside)")
+            cols = None
+        else:
+            cols = _read_csv(csv_path, report, key, name)
         tattrs = {k: _convert(k, v, factors) for k, v in e.items() if k not in ("file", "name")}
         rt = RawTrial(name=name, source=str(csv_path), attrs=tattrs,
                       attr_units={k: TRIAL_ATTRS[k] for k in tattrs if k in TRIAL_ATTRS})
@@ -218,33 +286,37 @@ def read_manifest(path, report: Report) -> RawAnimal | None:
     return raw
 
 
-def read_manifests(paths: Iterable) -> tuple[list[RawAnimal], Report]:
-    """Parse and check every manifest; the report holds every problem found."""
+def read_manifests(paths: Iterable, *, allow_outside: bool = False
+                   ) -> tuple[list[RawAnimal], Report]:
+    """Parse and check every manifest; the report holds every problem found
+    (``allow_outside``: see :func:`read_manifest`)."""
     report = Report()
     raws = []
     for p in paths:
-        raw = read_manifest(p, report)
+        raw = read_manifest(p, report, allow_outside=allow_outside)
         if raw is None:
             continue
         check_animal(raw, report)
         raws.append(raw)
-    ids = [r.key for r in raws]
+    ids = [str(animal_id(r)) for r in raws]
     for i in sorted({i for i in ids if ids.count(i) > 1}):
-        report.error(", ".join(r.source for r in raws if r.key == i), i, None, "id",
+        report.error(", ".join(r.source for r, j in zip(raws, ids) if j == i), i, None, "id",
                      "the same animal id in several manifests")
     return raws, report
 
 
-def import_csv(manifests: Iterable, out, *, force: bool = False) -> Report:
+def import_csv(manifests: Iterable, out, *, force: bool = False,
+               allow_outside: bool = False) -> Report:
     """Import CSV recordings (one manifest per animal) into the HDF5 file ``out``.
 
     Returns the report (warnings only). Raises :class:`~huxley_casadi.io.DataError`
     (with ``.report``) listing every error, in which case nothing is written.
+    ``allow_outside`` lets a manifest name CSV files outside its own folder.
     """
     out = Path(out)
     if out.exists() and not force:
         raise DataError(f"{out}: file exists; use --force (force=True) to overwrite it")
-    raws, report = read_manifests(list(manifests))
+    raws, report = read_manifests(list(manifests), allow_outside=allow_outside)
     report.raise_for_errors()
     animals = [to_animal(r) for r in raws]
     report.extend(write_animals(out, animals, force=force))

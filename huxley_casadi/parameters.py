@@ -13,13 +13,17 @@ metabolic power outputs of such a simulation leave out its term.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 import math
+import numbers
+import os
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Mapping
 
 import numpy as np
 
+from .errors import UserError
 from .parameter_sets import lemaire2025
 
 # name: (display name with unit, unit, kind of check)
@@ -113,6 +117,9 @@ class Parameters:
             value = getattr(self, name)
             if value is None and name in ENERGETIC:
                 continue
+            # float() would take True as 1 and "0.025" as a number: a value is a real number
+            if isinstance(value, (bool, np.bool_, str, bytes)):
+                raise ValueError(f"parameter {name}: {value!r} is not a number")
             try:
                 v = float(value)
             except (TypeError, ValueError):
@@ -177,16 +184,14 @@ class Parameters:
     def from_result(cls, result, energetics=None) -> "Parameters":
         """The parameters of a result: an identification result (``animal_K.json``: its
         ``parameters`` section, else ``static``/``dynamic``), an energetics result
-        (``energetics_K.json``: ``c1, c2, c3``) or a flat mapping of code names, given as a
-        mapping, a path, or an object with ``to_dict()``. ``energetics`` (same kinds)
-        adds the costs of an energetics result to an identification's. Code names that
-        none of them give take the defaults; bad values raise ``ValueError``."""
-        flat = _flat_parameters(result)
-        if energetics is not None:
-            flat.update({k: v for k, v in _flat_parameters(energetics).items() if k in ENERGETIC})
-        if not flat:
-            raise ValueError("no parameter code names found")
-        return cls(**flat)
+        (``energetics_K.json``: ``c1, c2, c3`` over the parameters its fit used), an
+        export's ``parameters.json`` or a flat mapping of code names, given as a mapping,
+        a path, or an object with ``to_dict()``. ``energetics`` (same kinds) adds the
+        costs of an energetics result to an identification's. Code names that none of
+        them give take the defaults. The reading is strict (:func:`read_parameters` says
+        the rules); bad input raises :class:`~huxley_casadi.errors.UserError` (a
+        ``ValueError``) naming the file and the field."""
+        return read_parameters(result, energetics)[0]
 
     @staticmethod
     def display_name(name: str) -> str:
@@ -219,32 +224,155 @@ class Parameters:
         return cls(**lemaire2025.virtual_animal(k))
 
 
+# -- reading parameters from results -------------------------------------------------------
+#: sections of a result that hold parameter values, merged in this order: the
+#: identification's static and dynamic fits, an energetics section, the full set (an
+#: identification's and an export's ``parameters``)
+SECTIONS = ("static", "dynamic", "energetics", "parameters")
+#: top-level keys of the results this package writes that are not parameter values
+#: (identification ``animal_K.json``, energetics ``energetics_K.json``, export
+#: ``parameters.json``); any of them, or a section, makes a mapping a result
+RESULT_KEYS = frozenset({
+    "animal", "provenance", "rmse_rel", "static_rmse", "starts", "fim", "static_fim",
+    "rounds", "stage1", "stage2", "joint", "wall_time", "method", "c1_se", "c2_se", "c3_se",
+    "at_bound", "unconstrained", "rmse_pct", "rmse_w_per_kg", "rmse_bleb_pct",
+    "rmse_bleb_w_per_kg", "force_rmse_rel_pct", "predicted", "measured", "trials", "dof",
+    "noise_sd", "units", "mass", "reference", "parameters_source", "figure3", "source",
+    "names", "vector", "defaulted", "anchor_at_l_ce_opt", "rest_state"})
 
-def _as_mapping(source) -> dict:
-    """A result as a mapping: a mapping itself, an object's ``to_dict()``, or a JSON file."""
-    if isinstance(source, dict):
-        return source
-    if hasattr(source, "to_dict"):
-        return source.to_dict()
+
+def read_parameters(source, energetics=None) -> tuple[Parameters, tuple[str, ...]]:
+    """The one parser of parameter files and results: ``(parameters, defaulted)``, where
+    ``defaulted`` are the code names that ``source`` does not give (they keep the
+    defaults of :class:`Parameters`). ``source`` and ``energetics`` as in
+    :meth:`Parameters.from_result`.
+
+    The rules, so that a typo or a wrong type is an error rather than a silent default:
+
+    * the source is a JSON object (a list, a string, a number is refused);
+    * a value is a real number (``true`` and ``"0.025"`` are refused) or null (not given);
+    * a *flat* mapping (no section, no result key) holds parameter code names only;
+    * in a *result* (one with a section of :data:`SECTIONS` or a key of
+      :data:`RESULT_KEYS`) every key of a section is a code name; of its other
+      top-level keys the code names are values (an energetics result's ``c1, c2, c3``;
+      an object under a code name is the result's own field, such as an energetics
+      result's ``sigma``), known result keys are skipped, and a key that looks like a
+      misspelt code name is refused; other keys are the result's own and are skipped;
+    * a result's ``provenance.parameters`` (the parameters an energetics fit used) is
+      the base that its sections and top-level values override.
+
+    Errors raise :class:`~huxley_casadi.errors.UserError` (a ``ValueError``), prefixed
+    with the path when the source is a file.
+    """
+    flat: dict[str, float] = {}
+    for src, costs_only in ((source, False), (energetics, True)):
+        if src is None:
+            continue
+        try:
+            values = _flat_parameters(src)
+        except ValueError as e:
+            raise UserError(f"{src}: {e}" if isinstance(src, (str, os.PathLike)) else str(e)) \
+                from None
+        flat.update({k: v for k, v in values.items() if k in ENERGETIC or not costs_only})
+    if not flat:
+        label = f"{source}: " if isinstance(source, (str, os.PathLike)) else ""
+        raise UserError(f"{label}no parameter values found (docs/model.md §9 code names, "
+                        "e.g. f1, F_max, l_ce_opt)")
     try:
-        with open(source) as f:
-            d = json.load(f)
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{source}: cannot read parameters: {e}") from None
-    if not isinstance(d, dict):
-        raise ValueError(f"{source}: not a JSON object of parameters")
+        params = Parameters(**flat)
+    except ValueError as e:
+        label = f"{source}: " if isinstance(source, (str, os.PathLike)) else ""
+        raise UserError(f"{label}{e}") from None
+    return params, tuple(n for n in Parameters.NAMES if n not in flat)
+
+
+def _as_mapping(source) -> Mapping:
+    """A result as a mapping: a mapping itself, an object's ``to_dict()``, or a JSON file
+    (a path) that holds an object."""
+    if isinstance(source, Mapping):
+        d = source
+    elif hasattr(source, "to_dict"):
+        d = source.to_dict()
+    elif isinstance(source, (str, os.PathLike)):
+        try:
+            with open(source, encoding="utf-8") as f:
+                d = json.load(f)
+        except FileNotFoundError:
+            raise ValueError("cannot read parameters: no such file") from None
+        except IsADirectoryError:
+            raise ValueError("cannot read parameters: a directory, not a JSON file") from None
+        except (OSError, ValueError) as e:
+            raise ValueError(f"cannot read parameters: not readable JSON ({e})") from None
+    else:
+        raise ValueError(f"expected parameters as a mapping or a JSON file, not a "
+                         f"{type(source).__name__}")
+    if not isinstance(d, Mapping):
+        raise ValueError(f"expected a JSON object of parameter names, not a JSON "
+                         f"{_json_kind(d)}")
     return d
 
 
-def _flat_parameters(source) -> dict:
-    """The known code names → values of a result (see :meth:`Parameters.from_result`):
-    its sections ``static``, ``dynamic``, ``energetics``, ``parameters`` in this order,
-    then its top-level code names (an energetics result's fitted costs)."""
+def _json_kind(v) -> str:
+    return {list: "list", str: "string", bool: "boolean", type(None): "null"}.get(
+        type(v), "number" if isinstance(v, (int, float)) else type(v).__name__)
+
+
+def _value(where: str, v) -> float | None:
+    """A parameter value: a real number, or None (not given); anything else is refused."""
+    if v is None:
+        return None
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        raise ValueError(f"field '{where}' = {v!r} is not a number")
+    return float(v)
+
+
+def _not_a_name(where: str, key) -> ValueError:
+    close = _close_name(key)
+    hint = (f"did you mean {close}?" if close
+            else "docs/model.md §9 code names, e.g. f1, F_max, l_ce_opt")
+    return ValueError(f"field '{where}' is not a parameter name ({hint})")
+
+
+def _close_name(key) -> str | None:
+    """The code name that ``key`` looks like a misspelling of (case ignored), or None."""
+    lower = {n.lower(): n for n in Parameters.NAMES}
+    match = difflib.get_close_matches(str(key).lower(), list(lower), n=1, cutoff=0.7)
+    return lower[match[0]] if match else None
+
+
+def _flat_parameters(source) -> dict[str, float]:
+    """The given code names → values of a result, by the rules of :func:`read_parameters`;
+    bad input raises ``ValueError`` naming the field."""
     d = _as_mapping(source)
     names = set(Parameters.NAMES)
-    flat = {}
-    for sec in (d.get(k) for k in ("static", "dynamic", "energetics", "parameters")):
-        if isinstance(sec, dict):
-            flat.update({k: v for k, v in sec.items() if k in names and v is not None})
-    flat.update({k: v for k, v in d.items() if k in names and v is not None})
+    is_result = any(k in SECTIONS or k in RESULT_KEYS for k in d)
+    sections: list[tuple[str, Mapping]] = []
+    prov = d.get("provenance") if is_result else None
+    if isinstance(prov, Mapping) and isinstance(prov.get("parameters"), Mapping):
+        sections.append(("provenance.parameters", prov["parameters"]))
+    for s in SECTIONS:
+        if s in d:
+            if not isinstance(d[s], Mapping):
+                raise ValueError(f"field '{s}' must be an object of parameter names → values")
+            sections.append((s, d[s]))
+    flat: dict[str, float] = {}
+
+    def take(where: str, name: str, v) -> None:
+        value = _value(where, v)
+        if value is not None:
+            flat[name] = value
+
+    for s, sec in sections:
+        for k, v in sec.items():
+            if k not in names:
+                raise _not_a_name(f"{s}.{k}", k)
+            take(f"{s}.{k}", k, v)
+    for k, v in d.items():
+        if k in SECTIONS:
+            continue
+        if k in names:
+            if not (is_result and isinstance(v, Mapping)):
+                take(k, k, v)
+        elif not is_result or (k not in RESULT_KEYS and _close_name(k)):
+            raise _not_a_name(k, k)
     return flat

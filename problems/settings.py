@@ -11,6 +11,7 @@ half the default spacing, by trust-region least squares.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -22,6 +23,9 @@ from huxley_casadi.records import Settings
 JOINT_REFINED_DXI = DEFAULT_DXI / 2
 #: solvers of the joint fit's refinement pass
 REFINE_SOLVERS = ("ipopt", "trf")
+#: the form of a dask.distributed scheduler address: ``[tcp|tls://]host:port``
+SCHEDULER_ADDRESS = re.compile(r"(?:(?:tcp|tls)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+)"
+                               r":(\d{1,5})")
 
 
 @dataclass(frozen=True)
@@ -63,7 +67,8 @@ class IdentifySettings(Settings):
     samples_per_step : stage 2's collocation steps span up to this many samples where the
         force stays within the merge tolerance (docs/numerics.md).
     workers : local worker processes for the starts (1: in this process).
-    scheduler : address of a dask.distributed scheduler for the starts (None: local).
+    scheduler : address of a dask.distributed scheduler for the starts,
+        ``tcp://host:port`` or ``host:port`` (None: local).
     """
 
     WHAT = "identification settings"
@@ -97,6 +102,11 @@ class IdentifySettings(Settings):
         if self.joint_dxi is not None and not (0 <= self.joint_dxi < math.inf):
             raise UserError(f"--joint-dxi {self.joint_dxi}: need a grid spacing ≥ 0 [h] "
                             "(0 skips the pass)")
+        if self.scheduler is not None:
+            m = SCHEDULER_ADDRESS.fullmatch(str(self.scheduler).strip())
+            if not m or not 0 < int(m.group(1)) < 65536:
+                raise UserError(f"--scheduler {self.scheduler!r}: not a scheduler address "
+                                "(tcp://host:port or host:port, e.g. tcp://127.0.0.1:8786)")
         if self.refine_solver not in REFINE_SOLVERS:
             raise UserError(f"--refine-solver {self.refine_solver}: expected "
                             f"{' or '.join(REFINE_SOLVERS)}")

@@ -19,7 +19,7 @@ HUXLEY ?= huxley-casadi
 all: build/huxley_example
 
 $(GEN)/huxley.c $(GEN)/huxley.h:
-	$(HUXLEY) export --animal 1 --dxi 0.25 --no-compile --out $(EXPORT)
+	$(HUXLEY) export --virtual 1 --dxi 0.25 --no-compile --out $(EXPORT)
 
 build/huxley_example: huxley_example.c $(GEN)/huxley.c $(GEN)/huxley.h
 	@mkdir -p build

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from .. import errors
 from ..errors import SolverFailure, UserError
@@ -75,10 +76,40 @@ def virtual_parameters(k: int) -> Parameters:
 
 
 def parameters_file(path) -> Parameters:
+    """The parameters of a ``--params`` file, read by the one parser of simulate,
+    energetics and export (:func:`huxley_casadi.parameters.read_parameters`); errors are
+    :class:`UserError` naming the file and the field."""
     try:
-        return Parameters.from_result(path)
+        return Parameters.from_result(str(path))
+    except UserError:
+        raise
     except ValueError as e:
         raise UserError(f"{path}: {e}") from None
+
+
+def output_directory(path, *, option: str = "--out", empty: bool = False) -> Path:
+    """``path`` checked as an output directory before any work: an existing file is
+    refused; with ``empty``, so is a non-empty directory (a command's ``--force`` turns
+    that check off). Does not create it."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{option} {path}: exists and is not a directory")
+    if empty and out.is_dir() and any(out.iterdir()):
+        raise UserError(f"{option} {path}: directory exists and is not empty; use --force to "
+                        "write into it")
+    return out
+
+
+def make_directory(path, *, option: str = "--out") -> Path:
+    """Create the output directory ``path`` (and its parents); a failure is a
+    :class:`UserError` naming the option."""
+    out = output_directory(path, option=option)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"{option} {path}: cannot create the directory "
+                        f"({e.strerror or e})") from None
+    return out
 
 
 def run_command(func, args, prog: str) -> int:

@@ -16,7 +16,7 @@ from ..errors import UserError
 from ..workflows.energetics import (EnergeticsSettings, collect_energetics, fit_energetics,
                                     summary)
 from .common import (add_data, add_method, add_out, add_parameter_source, add_quiet,
-                     animal_id, virtual_parameters)
+                     animal_id, output_directory, parameters_file, virtual_parameters)
 
 DEFAULT_OUT = "results/energetics"
 
@@ -66,7 +66,10 @@ def run(args) -> int:
         return 0
     if not args.data or args.animal is None:
         raise UserError("--data FILE and --animal K are required (or --collect DIR)")
+    output_directory(args.out)
     params = args.params
+    if params is not None:
+        parameters_file(params)          # the one --params parser, before any work
     if args.virtual is not None:
         params = virtual_parameters(args.virtual).to_dict(known_only=True)
     settings = EnergeticsSettings(method=args.fit, noise_sd=args.noise_sd,

@@ -9,7 +9,9 @@ from ..errors import UserError
 from .. import export as ex
 from ..export import FV_DX
 from ..grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
-from .common import add_out, add_quiet, virtual_parameters
+from ..export.functions import check_prefix
+from .common import (add_out, add_quiet, make_directory, output_directory,
+                     virtual_parameters)
 
 
 def register(subparsers) -> None:
@@ -26,12 +28,17 @@ def register(subparsers) -> None:
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--params", type=Path, metavar="FILE.json",
-                     help="JSON of parameter code names -> SI values, flat or under "
-                          "'static'/'dynamic' keys as written by the identification; "
+                     help="JSON of parameter code names -> SI values: flat, an "
+                          "identification result ('static'/'dynamic'), an energetics result "
+                          "or an export's parameters.json (the parser of every --params); "
                           "missing names keep the defaults of docs/model.md §9")
     src.add_argument("--virtual", type=int, metavar="K",
                      help="the truth parameters of virtual animal K (1..9, docs/experiment.md)")
-    add_out(p, what="output directory (created)", required=True)
+    add_out(p, what="output directory (created; refused when it holds files, see --force)",
+            required=True)
+    p.add_argument("--force", action="store_true",
+                   help="write into an existing non-empty output directory (files of the "
+                        "same names are overwritten, others are left)")
     p.add_argument("--dxi", type=float, default=DEFAULT_DXI,
                    help="bond-length grid spacing [h]; N = (x_hi - x_lo)/dxi + 1 points "
                         "(default %(default)s)")
@@ -62,7 +69,7 @@ def run(args) -> int:
         raise UserError(f"--dxi/--x-lo/--x-hi: {e}") from None
     if not args.fv_dx > 0:
         raise UserError(f"--fv-dx {args.fv_dx!r}: must be > 0")
-    out = Path(args.out)
+    out = output_directory(args.out, empty=not args.force)
     say = (lambda *a, **k: None) if args.quiet else print
     if args.virtual is not None:
         params = virtual_parameters(args.virtual)
@@ -72,11 +79,13 @@ def run(args) -> int:
         label, source = ex.c_label(args.params.stem), str(args.params)
     if args.name:
         label = args.name
+    check_prefix(label)                  # before the output directory is made
     compile_ = not args.no_compile
     if compile_ and ex.find_compiler(args.cc) is None:
         print(f"huxley-casadi export: {args.cc} not found; writing C sources and .casadi "
               f"files without shared libraries", file=sys.stderr)
         compile_ = False
+    make_directory(out)
     m = ex.export(out, params, label=label, grid=grid, source=source,
                   defaulted=defaulted, compile=compile_, cc=args.cc, fv_dx=args.fv_dx)
     say(f"grid: {grid.n_points} points, dxi = {grid.dxi:g} h on [{grid.x_lo:g}, "

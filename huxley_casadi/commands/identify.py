@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 
+from ..estimation import Checkpoint
 from ..problems.settings import REFINE_SOLVERS, IdentifySettings
 from ..workflows.identify import identify
-from .common import add_out, add_quiet, animal_id
+from .common import add_out, add_quiet, animal_id, output_directory
 
 DEFAULT_OUT = "results/identification"
 
@@ -103,6 +104,10 @@ def settings_from(args) -> IdentifySettings:
 
 
 def run(args) -> int:
-    identify(args.data, args.animal, settings_from(args), out=args.out, fresh=args.fresh,
+    settings = settings_from(args).validate()        # every option, before any work
+    out = output_directory(args.out)
+    if not args.fresh:
+        Checkpoint(out / f"animal_{args.animal}.checkpoint.json")   # a bad one, before work
+    identify(args.data, args.animal, settings, out=args.out, fresh=args.fresh,
              progress=not args.quiet)
     return 0

@@ -2,9 +2,10 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ..csv_import import import_csv
-from ..errors import EXIT_USER_ERROR
+from ..errors import EXIT_USER_ERROR, UserError
 from ..io import DataError
 from .common import add_quiet
 
@@ -22,13 +23,22 @@ def register(subparsers) -> None:
                    help="JSON manifest(s), one per animal")
     p.add_argument("--out", "-o", required=True, metavar="FILE", help="HDF5 file to write")
     p.add_argument("--force", action="store_true", help="overwrite an existing FILE")
+    p.add_argument("--allow-outside", action="store_true",
+                   help="allow a manifest to name CSV files outside its own folder (refused "
+                        "by default)")
     add_quiet(p, "print only errors")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    out = Path(args.out)
+    if out.is_dir():
+        raise UserError(f"--out {args.out}: is a directory; give the HDF5 file to write")
+    if not out.parent.is_dir():
+        raise UserError(f"--out {args.out}: directory {out.parent} does not exist")
     try:
-        report = import_csv(args.manifests, args.out, force=args.force)
+        report = import_csv(args.manifests, args.out, force=args.force,
+                            allow_outside=args.allow_outside)
     except DataError as e:
         if e.report is None:
             raise

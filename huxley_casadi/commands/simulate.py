@@ -1,6 +1,8 @@
 """``huxley-casadi simulate``: simulate one trial of a recording and write its outputs."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..cost import rmse_rel
@@ -36,18 +38,22 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    if args.out and Path(args.out).is_dir():
+        raise UserError(f"--out {args.out}: is a directory; give the CSV file to write")
+    # the parameters that do not need the recording, before it is read
+    params = None
+    if args.params:
+        params = parameters_file(args.params)
+    elif args.virtual is not None:
+        params = virtual_parameters(args.virtual)
     animal = find_animal(load_animals(args.data), args.animal, args.data)
     try:
         trial = animal.trial(args.trial)
     except (KeyError, ValueError) as e:
         raise UserError(f"{args.data}: animal {args.animal}: {e}") from None
-    if args.params:
-        params = parameters_file(args.params)
-    elif args.truth:
+    if params is None and args.truth:
         params = truth_parameters(args.data, animal.id)
-    elif args.virtual is not None:
-        params = virtual_parameters(args.virtual)
-    else:
+    elif params is None:
         try:
             params = virtual_parameters(int(animal.id))
         except ValueError:
@@ -56,7 +62,10 @@ def run(args) -> int:
     r = simulate(params, trial, args.method)
     if args.out:
         data = np.column_stack([getattr(r, c) for c in COLUMNS])
-        np.savetxt(args.out, data, delimiter=",", header=",".join(COLUMNS), comments="")
+        try:
+            np.savetxt(args.out, data, delimiter=",", header=",".join(COLUMNS), comments="")
+        except OSError as e:
+            raise UserError(f"--out {args.out}: cannot write ({e.strerror or e})") from None
     msg = (f"{trial.name}: {r.t.size} samples, {r.wall_time:.3f} s wall ({args.method}); "
            f"peak force {r.force.max() * 1e3:.3f} mN; max residual {r.max_residual:.2e} N")
     if trial.force is not None:

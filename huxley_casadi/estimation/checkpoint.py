@@ -26,22 +26,53 @@ class Checkpoint:
         self.path = Path(path) if path is not None else None
         self.data: dict = {"version": self.VERSION, "problems": {}}
         if self.path is not None and self.path.exists():
-            try:
-                d = json.loads(self.path.read_text())
-            except (OSError, json.JSONDecodeError) as e:
-                raise UserError(f"{self.path}: unreadable checkpoint ({e}); delete it to start afresh") from None
-            if d.get("version") == self.VERSION:
-                self.data = d
+            self.data = self._read(self.path)
+
+    @classmethod
+    def _read(cls, path: Path) -> dict:
+        """The content of the checkpoint file ``path``, checked: a JSON object with the
+        keys ``version`` and ``problems`` (an object of problems whose ``starts`` are
+        objects). One of another version starts afresh; anything else is a one-line
+        :class:`UserError` naming the file and suggesting ``--fresh``."""
+        fresh = "rerun with --fresh (or delete the file) to start afresh"
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise UserError(f"{path}: unreadable checkpoint ({e}); {fresh}") from None
+        if not isinstance(d, dict):
+            kind = {list: "list", str: "string"}.get(type(d), type(d).__name__)
+            raise UserError(f"{path}: not a checkpoint (a JSON {kind}, not an object); "
+                            f"{fresh}")
+        missing = [k for k in ("version", "problems") if k not in d]
+        if missing:
+            raise UserError(f"{path}: not a checkpoint (keys {', '.join(missing)} missing); "
+                            f"{fresh}")
+        if d["version"] != cls.VERSION:
+            return {"version": cls.VERSION, "problems": {}}
+        problems = d["problems"]
+        bad = (not isinstance(problems, dict)
+               or any(not isinstance(e, dict) or not isinstance(e.get("starts", {}), dict)
+                      for e in problems.values())
+               or not isinstance(d.get("extra", {}), dict))
+        if bad:
+            raise UserError(f"{path}: not a checkpoint (malformed 'problems'); {fresh}")
+        return d
 
     def finished(self, problem: LeastSquaresProblem, starts: np.ndarray) -> dict[int, StartResult]:
         entry = self.data["problems"].get(problem.key, {})
         out = {}
-        for k, d in entry.get("starts", {}).items():
-            i = int(k)
-            if i < len(starts) and np.allclose(problem.space.to_z(d["start"]),
-                                               np.clip(starts[i], problem.space.z_lower,
-                                                       problem.space.z_upper), rtol=0, atol=1e-12):
-                out[i] = StartResult.from_dict(d)
+        try:
+            for k, d in entry.get("starts", {}).items():
+                i = int(k)
+                if i < len(starts) and np.allclose(problem.space.to_z(d["start"]),
+                                                   np.clip(starts[i], problem.space.z_lower,
+                                                           problem.space.z_upper),
+                                                   rtol=0, atol=1e-12):
+                    out[i] = StartResult.from_dict(d)
+        except (KeyError, TypeError, ValueError) as e:
+            raise UserError(f"{self.path}: not a checkpoint (a start of {problem.label} is "
+                            f"malformed: {e!r}); rerun with --fresh (or delete the file) to "
+                            "start afresh") from None
         return out
 
     def record(self, problem: LeastSquaresProblem, result: StartResult) -> None:

@@ -72,6 +72,17 @@ def fit(problem: LeastSquaresProblem, starts, *, workers: int = 1, scheduler: st
     evaluation there (a start resumed from a checkpoint) — and a plain simulation of
     every trial, which raises if any force-balance residual exceeds 1e-8 F_max
     (``Simulator`` verifies every sample); the largest is reported.
+
+    Every start and the summary's simulations begin from reset simulators
+    (``estimation.simulator``, :meth:`Simulator.reset`), so a fit resumed from
+    ``checkpoint`` gives the values, costs, RMSEs and residuals of an uninterrupted one bit
+    for bit, whatever the process ran before. The one difference: the best start's last
+    Jacobian is not in the checkpoint. When that start ran in this process, the summary
+    evaluates at its end point in its simulators' state then (:meth:`Simulator.restore`),
+    as the start's own last evaluation did; when it ran in another, on the substeps that
+    point needs, not on those its iterations had accumulated, and the identifiability
+    agrees to 1e-6 relative on noisy data (docs/numerics.md, "Re-used simulators and
+    resumed fits").
     """
     t0 = time.perf_counter()
     results = run_starts(problem, starts, workers=workers, scheduler=scheduler,
@@ -84,6 +95,9 @@ def fit(problem: LeastSquaresProblem, starts, *, workers: int = 1, scheduler: st
     P = problem.params(z)
     ev = Evaluator(problem)
     if e is None:
+        # (a start that ran in this process: its simulators' state at its last Jacobian)
+        for sim in ev.sims:
+            sim.restore(P)
         e = ev(z)
     ident = None
     if e.ok and e.J.shape[0] > e.J.shape[1]:
@@ -92,7 +106,8 @@ def fit(problem: LeastSquaresProblem, starts, *, workers: int = 1, scheduler: st
     per_trial, max_res = {}, 0.0
     models = []
     for sim in ev.sims:
-        res = sim.run(P)
+        # (reset: a Jacobian evaluated just above may have refined for its sensitivity pass)
+        res = sim.reset().run(P)
         models.append(res.force)
         max_res = max(max_res, res.max_residual)
     for i, (tr, F) in enumerate(zip(problem.trials, models)):

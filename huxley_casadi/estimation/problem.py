@@ -160,10 +160,9 @@ def _trial_key(tr: Trial, method: str) -> tuple:
     return (tr.name, method, tr.blebbistatin, tr.smooth_length, h.hexdigest())
 
 
-def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None,
-              dxi: float = DEFAULT_DXI, samples_per_step: int = 1) -> Simulator:
-    """The process's :class:`Simulator` of ``tr`` on the grid of spacing ``dxi`` (built on
-    first use, then re-used)."""
+def _cached(tr: Trial, method: str, pulse_width: float | None, dxi: float,
+            samples_per_step: int) -> Simulator:
+    """The process's :class:`Simulator` of ``tr`` as it is (built on first use)."""
     key = _trial_key(tr, method) + (pulse_width, float(dxi))
     if samples_per_step != 1:
         key += (int(samples_per_step),)
@@ -174,27 +173,43 @@ def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None 
     return sim
 
 
+def simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None,
+              dxi: float = DEFAULT_DXI, samples_per_step: int = 1) -> Simulator:
+    """The process's :class:`Simulator` of ``tr`` on the grid of spacing ``dxi`` (built on
+    first use, then re-used), reset (:meth:`Simulator.reset`).
+
+    A simulator adapts to what it runs (substeps, the settled stepper tier), and one that
+    kept this across fits made a start's numbers depend on the starts and fits the process
+    ran before: a fit resumed from a checkpoint in a new process differed from an
+    uninterrupted one (by 1.8e-4 of g2 in the test's). Every
+    :class:`~huxley_casadi.estimation.Evaluator` (one per start, one for a fit's summary)
+    takes its simulators from here, so a start is a function of the problem and its
+    starting point alone and a resumed fit repeats the uninterrupted one bit for bit
+    (tests/test_scale_and_resume.py; docs/numerics.md). Within a start
+    the adaptation is kept: the first evaluation redoes the refinement passes its
+    parameters need, which the later ones re-use. Reset, the simulator keeps its compiled
+    steps and the trial's smoothing spline; resetting costs nothing measurable."""
+    sim = _cached(tr, method, pulse_width, dxi, samples_per_step)
+    reset = getattr(sim, "reset", None)     # (a stand-in, as tests use, has nothing to reset)
+    return sim if reset is None else reset()
+
+
 def fresh_simulator(tr: Trial, method: str = "collocation", pulse_width: float | None = None,
                     dxi: float = DEFAULT_DXI) -> Simulator:
     """A new :class:`Simulator` of ``tr``, with no history, for reported numbers (a model
-    check, the truth's noise floor, a row of the cross-validation matrix).
+    check, the truth's noise floor, a row of the cross-validation matrix), independent of
+    the process's re-used simulators (:func:`simulator`), which an evaluator may be
+    using at the time.
 
-    The process's re-used one (:func:`simulator`) keeps the substeps that earlier parameter
-    values needed, so a number reported from it would depend on what the process ran
-    before: by 6e-7 of the truth's RMSE_rel on the test data after a few far-off points
-    (test). The new one refines only for what it runs. It is built on the re-used one's
-    Trial, whose smoothing spline of the recorded length is computed once (up to 1 s per
-    trial), and loads the same compiled steps: building it costs ≈ 2 ms per trial, and
-    running it the refinement passes it redoes."""
-    trial = simulator(tr, method, pulse_width, dxi).trial
+    It is built on the re-used one's Trial, whose smoothing spline of the recorded length
+    is computed once (up to 1 s per trial), and loads the same compiled steps: building it
+    costs ≈ 2 ms per trial, and running it the refinement passes it needs."""
+    trial = _cached(tr, method, pulse_width, dxi, 1).trial
     return Simulator(trial, method, pulse_width=pulse_width, dxi=dxi)
 
 
 def clear_simulators() -> None:
-    """Forget this process's simulators. A :class:`Simulator` keeps the substeps and the
-    Newton tier it needed (its discretisation only refines), so results depend on what
-    it simulated before; clearing makes a run repeat another process's exactly. Reported
-    numbers use :func:`fresh_simulator` instead."""
+    """Forget this process's simulators (and the memory they hold). Numbers do not depend
+    on it: :func:`simulator` resets the one it returns, and reported numbers use
+    :func:`fresh_simulator`."""
     _SIMULATORS.clear()
-
-

@@ -20,7 +20,7 @@ import numpy as np
 from .._version import __version__
 from ..errors import UserError
 from ..grid import BondGrid
-from ..parameters import Parameters
+from ..parameters import SECTIONS, Parameters, read_parameters
 from ..model import rest_state
 from .functions import (CFLAGS, CODEGEN_OPTIONS, FV_DX, FV_X_HI, FV_X_LO, INPUTS, check_prefix,
                         dae_function_set, fix_parameters)
@@ -107,55 +107,23 @@ def write_set(functions: dict[str, ca.Function], directory, stem: str, *,
 
 # -- parameters from the command line ----------------------------------------------------
 #: sections of a parameter file as written by the identification (static, dynamic), the
-#: energetics fit and this export (parameters)
-PARAM_SECTIONS = ("static", "dynamic", "energetics", "parameters")
+#: energetics fit and this export (parameters): those the parser reads
+PARAM_SECTIONS = SECTIONS
 
 
 def load_parameter_file(path) -> tuple[Parameters, list[str]]:
     """Parameters from a JSON file of code names → SI values; returns (params, defaulted).
 
-    Either flat (``{"f1": 340, ...}``, every key a parameter name) or with the values under
-    ``static``/``dynamic`` (as written by the identification) and optionally ``energetics``
-    or ``parameters`` sections, merged in that order; other top-level keys of such a file
-    (animal, rmse_rel, provenance …) are ignored. Names absent from the file keep the
-    defaults of :class:`Parameters` (docs/model.md §9; ``l_pee_slack`` = ``l_ce_opt``); they are
-    returned in ``defaulted``. Errors name the file and the field.
+    The file is read by :func:`huxley_casadi.parameters.read_parameters`, the parser of
+    every ``--params``: flat (``{"f1": 340, ...}``, every key a parameter name), an
+    identification result (``static``/``dynamic``/``parameters`` sections), an energetics
+    result or an export's ``parameters.json``. Names absent from the file keep the
+    defaults of :class:`Parameters` (docs/model.md §9; ``l_pee_slack`` = ``l_ce_opt``); they
+    are returned in ``defaulted``, so that the export can say which. Errors are
+    :class:`UserError` naming the file and the field.
     """
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"params file {path}: not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise UserError(f"params file {path}: not readable JSON ({e})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"params file {path}: expected a JSON object of parameter names")
-    sections = [s for s in PARAM_SECTIONS if s in data]
-    merged: dict[str, tuple[str, object]] = {}      # name → (section, value)
-    if sections:
-        for s in sections:
-            if not isinstance(data[s], dict):
-                raise UserError(f"params file {path}: field '{s}' must be an object of "
-                                f"parameter names → values")
-            merged.update({k: (s, v) for k, v in data[s].items()})
-    else:
-        merged = {k: ("", v) for k, v in data.items()}
-    values = {}
-    for name, (s, v) in merged.items():
-        where = f"{s}.{name}" if s else name
-        if name not in Parameters.NAMES:
-            raise UserError(f"params file {path}: field '{where}' is not a parameter name "
-                            f"(docs/model.md §9 code names, e.g. f1, F_max, l_ce_opt)")
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise UserError(f"params file {path}: field '{where}' = {v!r} is not a number")
-        values[name] = float(v)
-    if not values:
-        raise UserError(f"params file {path}: no parameter values found")
-    try:
-        params = Parameters(**values)
-    except ValueError as e:
-        raise UserError(f"params file {path}: {e}") from None
-    return params, [n for n in Parameters.NAMES if n not in values]
+    params, defaulted = read_parameters(Path(path))
+    return params, list(defaulted)
 
 
 # -- the whole export --------------------------------------------------------------------

@@ -12,11 +12,12 @@ Modules: :mod:`.format` (names, units, limits), :mod:`.report`, :mod:`.animal`,
 """
 from __future__ import annotations
 
-from .animal import Animal, RawAnimal, RawTrial, to_animal, to_trial
-from .checks import DEFAULT_MISSING, check_animal, check_trial, estimated_f_max
+from .animal import Animal, RawAnimal, RawTrial, animal_id, to_animal, to_trial
+from .checks import (DEFAULT_MISSING, check_animal, check_animals, check_trial,
+                     estimated_f_max)
 from .format import (ANIMAL_ATTRS, DATASETS, DENSITY, DT_IRREGULAR, DT_MAX, FIBRE_RANGE,
                      FORCE_FACTOR_MAX, FORMAT_NAME, FORMAT_VERSION, MASS_RANGE, NON_SI, PHASES,
-                     SI_ALIASES, SPECIFIC_TENSION, TEMPERATURE_RANGE, TRIAL_ATTRS)
+                     SI_ALIASES, SPECIFIC_TENSION, TEMPERATURE_RANGE, TRIAL_ATTRS, id_problem)
 from .provenance import file_sha256, read_provenance
 from .reading import check_file, load_animals
 from .report import DataError, Problem, Report
@@ -26,7 +27,8 @@ __all__ = [
     "ANIMAL_ATTRS", "DATASETS", "DEFAULT_MISSING", "DENSITY", "DT_IRREGULAR", "DT_MAX",
     "FIBRE_RANGE", "FORCE_FACTOR_MAX", "FORMAT_NAME", "FORMAT_VERSION", "MASS_RANGE", "NON_SI",
     "PHASES", "SI_ALIASES", "SPECIFIC_TENSION", "TEMPERATURE_RANGE", "TRIAL_ATTRS",
-    "Animal", "DataError", "Problem", "RawAnimal", "RawTrial", "Report", "atomic_path",
-    "check_animal", "check_file", "check_trial", "estimated_f_max", "file_sha256",
-    "load_animals", "read_provenance", "to_animal", "to_trial", "write_animals",
+    "Animal", "DataError", "Problem", "RawAnimal", "RawTrial", "Report", "animal_id",
+    "atomic_path", "check_animal", "check_animals", "check_file", "check_trial",
+    "estimated_f_max", "file_sha256", "id_problem", "load_animals", "read_provenance",
+    "to_animal", "to_trial", "write_animals",
 ]

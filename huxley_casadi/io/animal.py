@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..trial import Trial
-from .format import ANIMAL_ATTRS, FIBRE_RANGE, MASS_RANGE
+from .format import ANIMAL_ATTRS, FIBRE_RANGE, MASS_RANGE, id_problem
 from .report import DataError
 
 
@@ -39,6 +39,11 @@ class Animal:
     trials: list[Trial] = field(default_factory=list)
 
     def __post_init__(self):
+        if isinstance(self.id, np.integer):
+            self.id = int(self.id)
+        msg = id_problem(self.id)
+        if msg:
+            raise ValueError(f"animal {self.id!r}: {msg}")
         where = f"animal {self.id}"
         for name, (lo, hi) in (("mass", MASS_RANGE), ("fibre_length_rest", FIBRE_RANGE)):
             v = float(getattr(self, name))
@@ -52,11 +57,15 @@ class Animal:
             raise ValueError(f"{where}: duplicate trial name(s) {', '.join(dup)}")
 
     def trial(self, name: str) -> Trial:
-        """The trial called ``name`` (a :class:`DataError` listing the names otherwise)."""
+        """The trial called ``name`` (a :class:`DataError` listing the names otherwise).
+
+        The message does not name the animal: the caller, which knows the file too, puts
+        the location in front (as the commands do), and a second one would repeat it.
+        """
         for tr in self.trials:
             if tr.name == name:
                 return tr
-        raise DataError(f"animal {self.id}: no trial {name!r} (trials: "
+        raise DataError(f"no trial {name!r} (trials: "
                         f"{', '.join(tr.name for tr in self.trials)})")
 
     def of_kind(self, kind: str) -> list[Trial]:
@@ -113,18 +122,23 @@ def to_trial(raw: RawTrial, smooth_length: bool = False) -> Trial:
                  smooth_length=smooth_length)
 
 
-def _animal_id(raw: RawAnimal) -> int | str:
+def animal_id(raw: RawAnimal):
+    """The id of ``raw`` as :class:`Animal` holds it: its ``id`` attribute (else the group
+    name), an integer when it is one or spells one in ASCII digits. Any other type is
+    returned as found, for the check to report."""
     v = raw.attrs.get("id", raw.key)
-    if isinstance(v, (np.integer, int)) and not isinstance(v, bool):
+    if isinstance(v, (np.integer, int)) and not isinstance(v, (bool, np.bool_)):
         return int(v)
-    v = str(v)
-    return int(v) if v.isdigit() else v
+    if isinstance(v, (str, np.str_)):
+        v = str(v)
+        return int(v) if v.isascii() and v.isdigit() else v
+    return v
 
 
 def to_animal(raw: RawAnimal, smooth_length: bool = False) -> Animal:
     """Build the :class:`Animal` of a checked :class:`RawAnimal`."""
     temp = raw.attrs.get("temperature")
-    return Animal(id=_animal_id(raw), mass=float(raw.attrs["mass"]),
+    return Animal(id=animal_id(raw), mass=float(raw.attrs["mass"]),
                   fibre_length_rest=float(raw.attrs["fibre_length_rest"]),
                   temperature=None if temp is None else float(temp),
                   notes=str(raw.attrs.get("notes", "")),

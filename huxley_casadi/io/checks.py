@@ -7,10 +7,11 @@ import math
 import numpy as np
 
 from ..trial import KINDS, L_MAX, L_MIN
-from .animal import RawAnimal, RawTrial, to_trial
+from .animal import RawAnimal, RawTrial, animal_id, to_trial
 from .format import (ANIMAL_ATTRS, DATASETS, DT_IRREGULAR, DT_MAX, FIBRE_RANGE,
                      FORCE_FACTOR_MAX, MASS_RANGE, NON_SI, PHASES, DENSITY, SI_ALIASES,
-                     SPECIFIC_TENSION, TEMPERATURE_RANGE, TRIAL_ATTRS)
+                     SPECIFIC_TENSION, TEMPERATURE_RANGE, TRIAL_ATTRS, COUNT_ATTRS,
+                     INT_MAX, INT_MIN, RATE_MAX, id_problem)
 from .report import Report
 
 
@@ -36,9 +37,33 @@ def _unit_problem(unit: str | None, expected: str, missing: str | None = None) -
     return f"units {u!r} are not the expected {expected!r}"
 
 
+#: attributes that hold text: a number or an array there is a file written wrongly
+STRING_ATTRS = ("kind", "phase", "notes")
+
+
+def _shorten(text: str, n: int = 40) -> str:
+    return text if len(text) <= n else text[:n - 1] + "…"
+
+
+def describe(v) -> str:
+    """A short description of a value for a message (an array by its shape and type)."""
+    if isinstance(v, np.ndarray):
+        return f"an array of shape {v.shape} ({v.dtype})"
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _isnum(v) -> bool:
     return (isinstance(v, (int, float, np.integer, np.floating))
             and not isinstance(v, (bool, np.bool_)))
+
+
+def _finite(v) -> bool:
+    """Whether ``v`` is a finite real number (an integer too large for a float is not)."""
+    try:
+        return _isnum(v) and math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def estimated_f_max(mass: float, fibre_length: float) -> float:
@@ -63,7 +88,7 @@ def check_animal(raw: RawAnimal, report: Report) -> None:
             sev(src, a, None, name, f"metadata {name} [{exp}] is missing")
             continue
         v = raw.attrs[name]
-        if not _isnum(v) or not math.isfinite(float(v)):
+        if not _finite(v):
             report.error(src, a, None, name, f"{name} = {v!r} is not a finite number")
             continue
         if raw.attr_units is not None:
@@ -81,10 +106,19 @@ def check_animal(raw: RawAnimal, report: Report) -> None:
         meta_ok[name] = v
     if "id" not in raw.attrs:
         report.warning(src, a, None, "id", "attribute 'id' missing; the group name is used")
+    msg = id_problem(animal_id(raw))
+    if msg:
+        report.error(src, a, None, "id", msg)
+    if "notes" in raw.attrs and not isinstance(raw.attrs["notes"], str):
+        report.error(src, a, None, "notes", f"attribute 'notes' must be a string, not "
+                                            f"{describe(raw.attrs['notes'])}")
     f_est = None
     if "mass" in meta_ok and "fibre_length_rest" in meta_ok:
         f_est = estimated_f_max(meta_ok["mass"], meta_ok["fibre_length_rest"])
     names = [tr.name for tr in raw.trials]
+    for n in names:
+        if not n or "/" in n or n == ".":
+            report.error(src, a, n, "name", "a trial name cannot contain '/' or be empty")
     for n in sorted({n for n in names if names.count(n) > 1}):
         report.error(src, a, n, None, "duplicate trial name")
     if not raw.trials:
@@ -92,7 +126,8 @@ def check_animal(raw: RawAnimal, report: Report) -> None:
         return
     kinds = []
     for tr in raw.trials:
-        kinds.append(tr.attrs.get("kind"))
+        kind = tr.attrs.get("kind")
+        kinds.append(kind if isinstance(kind, str) else None)
         if not tr.unreadable:
             check_trial(tr, a, report, f_est=f_est,
                         fibre_length=meta_ok.get("fibre_length_rest"))
@@ -104,6 +139,21 @@ def check_animal(raw: RawAnimal, report: Report) -> None:
                                              "dynamic fit (docs/model.md §8.2) is not possible")
 
 
+def check_animals(raws: list[RawAnimal], report: Report) -> None:
+    """Append every problem of ``raws`` to ``report``: each animal's, and ids that two
+    animals share (loading would keep only one of them)."""
+    by_id: dict[str, list[RawAnimal]] = {}
+    for raw in raws:
+        check_animal(raw, report)
+        by_id.setdefault(str(animal_id(raw)), []).append(raw)
+    for i, same in by_id.items():
+        if len(same) > 1:
+            groups = " and ".join(f"/animals/{r.key}" for r in same)
+            files = ", ".join(dict.fromkeys(r.source for r in same))
+            report.error(files, None, None, "id", f"groups {groups} have the same id {i!r}: "
+                                                  f"loading would keep only one of them")
+
+
 def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | None = None,
                 fibre_length: float | None = None) -> None:
     """Append every problem of one trial to ``report`` (see :func:`check_file`)."""
@@ -113,8 +163,17 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
     warn = lambda fld, msg: report.warning(src, a, n, fld, msg)  # noqa: E731
 
     # -- kind and flags ---------------------------------------------------------------
+    for k, v in raw.attrs.items():
+        if (isinstance(v, int) and not isinstance(v, bool) and k not in COUNT_ATTRS
+                and not INT_MIN <= v <= INT_MAX):      # (counts have their own check)
+            err(k, f"{k} = {_shorten(str(v))} does not fit in a 64-bit integer")
+    for k in STRING_ATTRS:
+        if k in raw.attrs and not isinstance(raw.attrs[k], str):
+            err(k, f"attribute {k!r} must be a string, not {describe(raw.attrs[k])}")
     kind = raw.attrs.get("kind")
-    if kind is None:
+    if not isinstance(kind, (str, type(None))):
+        kind = "unknown"     # (reported above)
+    elif kind is None:
         err("kind", "attribute 'kind' is missing")
     elif kind not in KINDS:
         err("kind", f"unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
@@ -122,7 +181,7 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
         warn("kind", "kind 'unknown': no fit uses this trial")
     bleb = raw.attrs.get("blebbistatin", None)
     if bleb is not None and not isinstance(bleb, (bool, np.bool_)):
-        err("blebbistatin", f"blebbistatin = {bleb!r} must be a boolean")
+        err("blebbistatin", f"blebbistatin = {describe(bleb)} must be a boolean")
 
     # -- datasets: presence, shape, numbers, units ------------------------------------
     arrays: dict[str, np.ndarray] = {}
@@ -130,7 +189,10 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
         if name not in raw.data:
             err(name, f"dataset {name!r} is missing")
             continue
-        v = raw.data[name]
+        v = np.asarray(raw.data[name])
+        if np.iscomplexobj(v):
+            err(name, f"dataset {name!r} holds complex numbers: a recording is real")
+            continue
         try:
             v = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
@@ -138,6 +200,9 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
             continue
         if v.ndim != 1:
             err(name, f"wrong shape {v.shape}: expected a 1-D array")
+            continue
+        if v.size == 0 and name != "pulse_times":
+            err(name, f"dataset {name!r} is empty (no samples)")
             continue
         bad = ~np.isfinite(v)
         if np.any(bad):
@@ -151,7 +216,7 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
         arrays[name] = v
     t = arrays.get("t")
     if t is not None:
-        if t.size < 4:
+        if 0 < t.size < 4:
             err("t", f"wrong shape {t.shape}: at least 4 samples are needed")
             t = None
     for name in ("l_mtc", "force"):
@@ -221,19 +286,26 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
         aunits = None
     for k in declared:
         v = raw.attrs[k]
-        if not _isnum(v) or not math.isfinite(float(v)):
-            err(k, f"{k} = {v!r} is not a finite number")
+        if not _finite(v):
+            err(k, f"{k} = {describe(v)} is not a finite number")
+            continue
+        if k in COUNT_ATTRS and not (float(v) == int(v) and 0 <= v <= COUNT_ATTRS[k]):
+            err(k, f"{k} = {describe(v)} is not a plausible count (a whole number, "
+                   f"0 … {COUNT_ATTRS[k]})")
+            continue
+        if k == "pulse_rate" and not 0 < float(v) <= RATE_MAX:
+            err(k, f"pulse rate {float(v):g} Hz is not plausible (expected 0 … {RATE_MAX:g} Hz)")
             continue
         if aunits is not None:
             msg = _unit_problem(aunits.get(k), TRIAL_ATTRS[k], f"no unit declared for {k}")
             if msg:
                 err(k, msg)
     phase = raw.attrs.get("phase")
-    if phase is not None and phase not in PHASES:
+    if isinstance(phase, str) and phase not in PHASES:
         err("phase", f"phase {phase!r} must be 'con' or 'ecc'")
     amp = raw.attrs.get("amplitude")
     l_ok = l is not None and L_MIN <= l.min() and l.max() <= L_MAX
-    if _isnum(amp) and l_ok:
+    if _finite(amp) and l_ok:
         amp = abs(float(amp))
         ref = fibre_length if fibre_length is not None else float(np.mean(l))
         half = 0.5 * float(l.max() - l.min())
@@ -251,19 +323,21 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
                        + (" (needed for the first cycle, docs/model.md §7)" if k == "frequency"
                           else ""))
     f = raw.attrs.get("frequency")
-    if _isnum(f) and not 0 < float(f) <= 1e3:
+    if _finite(f) and not 0 < float(f) <= RATE_MAX:
         err("frequency", f"movement frequency {float(f):g} Hz is not plausible")
+    elif t is not None:
+        _check_cycle(raw, kind, t, err, warn)
 
     # -- metabolic trials ----------------------------------------------------------------------
     if kind == "metabolic":
         if "p_met" not in raw.attrs:
             err("p_met", "metabolic trial without its measured mean metabolic power p_met [W/kg]")
-        elif _isnum(raw.attrs["p_met"]) and not -10 <= float(raw.attrs["p_met"]) <= 1e3:
+        elif _finite(raw.attrs["p_met"]) and not -10 <= float(raw.attrs["p_met"]) <= 1e3:
             warn("p_met", f"p_met = {float(raw.attrs['p_met']):g} W/kg is outside "
                           f"-10 … 1000 W/kg")
         if "r_F" not in raw.attrs:
             err("r_F", "metabolic trial without its force-decline ratio r_F (docs/model.md §7)")
-        elif _isnum(raw.attrs["r_F"]) and not 0 < float(raw.attrs["r_F"]) <= 1.5:
+        elif _finite(raw.attrs["r_F"]) and not 0 < float(raw.attrs["r_F"]) <= 1.5:
             warn("r_F", f"r_F = {float(raw.attrs['r_F']):g} is outside (0, 1.5]")
         if bleb is None:
             warn("blebbistatin", "metabolic trial without a blebbistatin flag; False assumed")
@@ -273,4 +347,33 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
         try:
             to_trial(raw)
         except ValueError as e:
-            err(None, str(e))
+            msg = str(e)
+            prefix = f"trial {n!r}: "
+            err(None, msg[len(prefix):] if msg.startswith(prefix) else msg)
+
+
+def _check_cycle(raw: RawTrial, kind, t: np.ndarray, err, warn) -> None:
+    """``movement_start`` within the trial, and the first movement cycle
+    ``[movement_start, movement_start + 1/frequency]`` within the samples: an error for a
+    metabolic trial (the energetics average over that cycle, docs/model.md §7), a warning
+    for the others."""
+    t0, t1 = float(t[0]), float(t[-1])
+    eps = 1e-9 * max(1.0, t1 - t0)
+    start = raw.attrs.get("movement_start")
+    if _finite(start):
+        start = float(start)
+        if not t0 - eps <= start <= t1 + eps:
+            err("movement_start", f"movement start {start:.6g} s lies outside the trial "
+                                  f"[{t0:.6g}, {t1:.6g}] s (ms passed as s?)")
+            return
+    else:
+        start = t0
+    f = raw.attrs.get("frequency")
+    if not _finite(f) or kind not in ("sinusoid", "metabolic"):
+        return
+    period = 1.0 / float(f)
+    if start + period > t1 + eps:
+        (err if kind == "metabolic" else warn)(
+            "frequency", f"movement frequency {float(f):g} Hz: one cycle ({period:.6g} s) from "
+                         f"the movement start {start:.6g} s does not fit in the trial, which "
+                         f"ends at {t1:.6g} s")

@@ -14,6 +14,8 @@ The checks (:mod:`.checks`) compare a file against these tables.
 """
 from __future__ import annotations
 
+import re
+
 FORMAT_NAME = "huxley_casadi recording"
 #: version of the layout written by this package; files of a newer version are refused
 FORMAT_VERSION = 1
@@ -55,3 +57,36 @@ FORCE_FACTOR_MAX = 20.0
 MASS_RANGE = (1e-8, 0.1)           # kg
 FIBRE_RANGE = (1e-4, 0.5)          # m
 TEMPERATURE_RANGE = (0.0, 50.0)    # °C
+
+#: the integers an HDF5 attribute holds
+INT_MIN, INT_MAX = -2 ** 63, 2 ** 63 - 1
+#: whole-number attributes (counts) and their plausible maximum
+COUNT_ATTRS: dict[str, int] = {"n_pulses": 10 ** 5, "repeat": 10 ** 3}
+#: rates [Hz] above this are not plausible for a stimulus or a movement
+RATE_MAX = 1e3
+
+#: an animal id as it appears in file names (``animal_<id>.json``): ASCII letters, digits,
+#: ``_``, ``-`` and ``.``, at most ``ID_MAX_LENGTH`` characters, not only dots
+ID_PATTERN = re.compile(r"[A-Za-z0-9_.\-]+")
+ID_MAX_LENGTH = 64
+
+
+def id_problem(animal_id) -> str | None:
+    """None when ``animal_id`` is a safe file-name component; else what is wrong with it.
+
+    Results are written to ``animal_<id>.json`` inside the output folder, so an id with a
+    path separator, ``..``, a NUL byte or nothing in it would put them elsewhere.
+    """
+    if isinstance(animal_id, bool) or not isinstance(animal_id, (int, str)):
+        return f"id must be an integer or a string, not {type(animal_id).__name__}"
+    if isinstance(animal_id, int) and not INT_MIN <= animal_id <= INT_MAX:
+        return f"id {animal_id} does not fit in a 64-bit integer"
+    s = str(animal_id)
+    if not s:
+        return "id is empty"
+    if len(s) > ID_MAX_LENGTH:
+        return f"id {s[:20]!r}… is longer than {ID_MAX_LENGTH} characters"
+    if not ID_PATTERN.fullmatch(s) or set(s) == {"."}:
+        return (f"id {s!r} is not a safe file-name component (use ASCII letters, digits, "
+                f"'_', '-' and '.', not only dots)")
+    return None

@@ -14,7 +14,7 @@ import numpy as np
 
 from .._version import __version__
 from .animal import Animal
-from .format import FORMAT_NAME, FORMAT_VERSION, TRIAL_ATTRS
+from .format import FORMAT_NAME, FORMAT_VERSION, INT_MAX, INT_MIN, TRIAL_ATTRS
 from .reading import check_file
 from .report import DataError, Report
 
@@ -37,6 +37,9 @@ def _attr_value(where: str, key: str, v):
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):
+        if not INT_MIN <= int(v) <= INT_MAX:
+            raise DataError(f"{where}: attribute {key!r} = {int(v)}: does not fit in a 64-bit "
+                            f"integer")
         return int(v)
     if isinstance(v, (float, np.floating)):
         return float(v)

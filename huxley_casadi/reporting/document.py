@@ -12,15 +12,23 @@ next to ``report.md``:
 The report is built (:func:`build`) as a list of blocks (:mod:`.markup`: heading, text,
 table, figure), one section after the other, rendered to Markdown and to one
 self-contained HTML page (inline style; the figures are the PNG files).
+
+Every file is written atomically (a temporary file renamed over the old one,
+:func:`huxley_casadi.records.atomic_write_text`), so an interrupted report leaves the
+previous one whole. Result files that could not be read (:attr:`.results.Results.unreadable`)
+are listed at the top of the report: what they held is missing from it.
 """
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from pathlib import Path
+from typing import Callable
 
 from ..problems.settings import IdentifySettings
+from ..records import atomic_write_text
 from . import tables as tb
 from .energetics_figures import figure4
 from .figures import figure2, figure_crossval
@@ -31,11 +39,24 @@ from .results import Results, load_results
 TITLE = "Huxley MTC model: study report"
 
 
+def _atomic(path: Path, write: Callable[[Path], object]) -> Path:
+    """``write(tmp)`` to a temporary file beside ``path`` (same suffix, so that
+    Matplotlib's format follows it), then renamed to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def _copy(src: Path, dst: Path) -> bool:
     if not src.exists():
         return False
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
+    _atomic(dst, lambda tmp: shutil.copyfile(src, tmp))
     return True
 
 
@@ -124,6 +145,10 @@ def _intro(b: _Report) -> None:
                 f"truth parameters are known and the recovered ones are set against them. "
                 f"The virtual animals' dynamic parameters are the article's Table 3, so "
                 f"'article' rows are also the truth there."))
+    if r.unreadable:
+        b.add(H(2, "Unreadable result files"))
+        b.add(P("These files could not be read; what they hold is missing from this report "
+                "(rerun the study to redo them):"), L(r.unreadable))
     errs = st.get("errors") or []
     if errs:
         b.add(H(2, "Failures"))
@@ -142,7 +167,7 @@ def _static(b: _Report) -> None:
                 "the passive and active window means in % of F_max.",
                 "table2_static.csv", tb.TABLE2_CSV_HEADER)
     if r.checks:
-        b.figure(figure2(r.checks, b.fig_dir / "fig2_force_length.png"),
+        b.figure(_atomic(b.fig_dir / "fig2_force_length.png", lambda p: figure2(r.checks, p)),
                  "Fig. 2: force–length data (symbols) and the fitted model (lines) of every "
                  "animal.")
 
@@ -206,7 +231,8 @@ def _crossval(b: _Report) -> None:
         b.add(L(cv["failures"]))
     if cv.get("warnings"):
         b.add(P("The simulations warned:"), L(cv["warnings"]))
-    b.figure(figure_crossval(cv, b.fig_dir / "table4_crossval.png"), "Table 4 as a heatmap.")
+    b.figure(_atomic(b.fig_dir / "table4_crossval.png", lambda p: figure_crossval(cv, p)),
+             "Table 4 as a heatmap.")
 
 
 def _energetics(b: _Report) -> None:
@@ -228,8 +254,8 @@ def _energetics(b: _Report) -> None:
                          "means); efficiency = net work / metabolic energy of the first "
                          "cycle."))
     res = [e for _, e in r.ordered(r.energetics)]
-    b.figure(figure4(res, b.fig_dir / "fig4_metabolic.png",
-                     title="Fig. 4: predicted against measured metabolic power"),
+    b.figure(_atomic(b.fig_dir / "fig4_metabolic.png", lambda p: figure4(
+                 res, p, title="Fig. 4: predicted against measured metabolic power")),
              "Fig. 4: predicted against measured mean metabolic power, a symbol per "
              "condition, a colour per animal (open: after blebbistatin), the identity line, "
              "per-animal RMSE.")
@@ -283,15 +309,14 @@ def build(r: Results, fig_dir: Path, tab_dir: Path) -> tuple[list[Block], list[P
 
 def write_report(out) -> dict:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``tables/`` in the study
-    directory ``out``; returns ``dict(markdown, html, figures, tables)`` (paths)."""
+    directory ``out``, each file atomically; returns ``dict(markdown, html, figures, tables,
+    unreadable)`` (paths, and the result files left out as unreadable: ``"FILE: why"``)."""
     r = load_results(out)
     fig_dir, tab_dir = r.out / "figures", r.out / "tables"
     fig_dir.mkdir(exist_ok=True)
     tab_dir.mkdir(exist_ok=True)
     blocks, figs, tabs = build(r, fig_dir, tab_dir)
-    md = r.out / "report.md"
-    md.write_text(to_markdown(blocks))
-    page = r.out / "report.html"
-    page.write_text(to_html(blocks, TITLE))
+    md = atomic_write_text(r.out / "report.md", to_markdown(blocks))
+    page = atomic_write_text(r.out / "report.html", to_html(blocks, TITLE))
     return dict(markdown=md, html=page, figures=[Path(p) for p in figs],
-                tables=[Path(p) for p in tabs])
+                tables=[Path(p) for p in tabs], unreadable=list(r.unreadable))

@@ -6,6 +6,8 @@ per step: :mod:`.plan`).
 """
 from __future__ import annotations
 
+import copy
+
 import casadi as ca
 import numpy as np
 
@@ -41,15 +43,26 @@ def substep_grid(g: np.ndarray, substeps: np.ndarray) -> np.ndarray:
     return np.concatenate([k * step[base] + g[base], g[-1:]])
 
 
+def _copy_plan(plan: MergePlan | None) -> MergePlan | None:
+    """A copy of ``plan`` that its original's later changes leave alone (its arrays are
+    replaced when they change, except ``cuts``, which is changed in place)."""
+    if plan is None:
+        return None
+    c = copy.copy(plan)
+    if c.cuts is not None:
+        c.cuts = c.cuts.copy()
+    return c
+
+
 class CollocationBackend(Backend):
     """A trial's collocation runs and sensitivity passes (the options are
     :class:`~huxley_casadi.simulation.Simulator`'s).
 
     ``substeps[i]``: the equal steps base interval i is integrated in (refined where a
-    step moved the material points too far or Newton failed, and kept for later runs);
-    ``Ustep`` the steps' inputs; ``settled``: a run succeeded with the fast stepper;
-    ``plan``: the multi-sample steps of the sensitivity passes (None for one sample per
-    step)."""
+    step moved the material points too far or Newton failed, and kept for later runs until
+    :meth:`reset`); ``Ustep`` the steps' inputs; ``settled``: a run succeeded with the fast
+    stepper; ``plan``: the multi-sample steps of the sensitivity passes (None for one sample
+    per step)."""
 
     method = "collocation"
 
@@ -59,14 +72,28 @@ class CollocationBackend(Backend):
         super().__init__(trial, pulse_width, dxi, x_lo, x_hi)
         self.max_shift, self.newton, self.jit = max_shift, newton, jit
         self.samples_per_step, self.layout = samples_per_step, layout
-        self.plan = (MergePlan(trial, pulse_width, self.base_grid, self.base_index,
-                               samples_per_step) if samples_per_step > 1 else None)
-        self.substeps = np.ones(self.base_grid.size - 1, dtype=int)
-        self.settled = False
         self._n_window = BondGrid(dxi, x_lo, x_hi).n_points
         self.stepper = self._get_stepper(newton)
         self.model = self.stepper.model
-        self.set_substeps(self.substeps)
+        self.reset()
+
+    def reset(self):
+        """The adaptive state of a new backend: one step per base interval, no tier
+        settled, a new multi-sample plan (what earlier runs refined is forgotten)."""
+        self.plan = (MergePlan(self.trial, self.pulse_width, self.base_grid, self.base_index,
+                               self.samples_per_step) if self.samples_per_step > 1 else None)
+        self.settled = False
+        self.set_substeps(np.ones(self.base_grid.size - 1, dtype=int))
+
+    def adaptive_state(self) -> tuple:
+        """What :meth:`reset` forgets (substeps, settled, plan), for
+        :meth:`set_adaptive_state`; later runs do not change it."""
+        return (self.substeps, self.settled, _copy_plan(self.plan))
+
+    def set_adaptive_state(self, state: tuple):
+        substeps, self.settled, plan = state
+        self.plan = _copy_plan(plan)
+        self.set_substeps(substeps)
 
     # -- steppers and the time grid -----------------------------------------------------
     def _get_stepper(self, newton: str) -> RadauStepper:

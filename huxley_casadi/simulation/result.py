@@ -67,13 +67,20 @@ def assemble(trial: Trial, method: str, Y: np.ndarray, n_states: int, wall: floa
 
 def verify(r: SimulationResult, params: Parameters) -> None:
     """Raise :class:`SimulationError` where the force is not finite or the force balance
-    is not solved; warn when the window's edges carry more than :data:`EDGE_TOL`."""
-    bad = ~np.isfinite(r.force) | (np.abs(r.residual) > RESIDUAL_TOL * params.F_max)
+    is not solved; warn when the window's edges carry more than :data:`EDGE_TOL`.
+
+    The residual is compared relative to F_max (``|residual| / F_max`` against
+    :data:`RESIDUAL_TOL`), so the check means the same at every force scale, and a residual
+    that is not a number fails it (``~(rel <= tol)``, not ``rel > tol``)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        rel = np.abs(r.residual) / params.F_max
+    bad = ~np.isfinite(r.force) | ~(rel <= RESIDUAL_TOL)
     if np.any(bad):
         i = int(np.argmax(bad))
         raise SimulationError(
             f"trial {r.trial!r}: {r.method} solve failed at t = {r.t[i]:.6g} s "
-            f"(force-balance residual {r.residual[i]:.3g} N > {RESIDUAL_TOL:g} F_max)")
+            f"(force {r.force[i]:.3g} N, force-balance residual {r.residual[i]:.3g} N = "
+            f"{rel[i]:.3g} F_max; the bound is {RESIDUAL_TOL:g} F_max)")
     if float(np.max(r.n_edge)) > EDGE_TOL:
         # (stacklevel: the caller of Simulator.run)
         warnings.warn(f"trial {r.trial!r}: attached fraction {np.max(r.n_edge):.2g} at "

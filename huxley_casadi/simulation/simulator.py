@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 import casadi as ca
+import numpy as np
 
 from ..grid import DEFAULT_DXI, DEFAULT_X_HI, DEFAULT_X_LO, BondGrid
 from ..jit import compile_many, source_hash
@@ -19,6 +20,14 @@ from .steps import (CHORD_ITERATIONS, DEFAULT_STEP_LAYOUT, NEWTON_ITERATIONS, ST
                     _sens_step, _stepper)
 
 METHODS = ("collocation", "idas")
+#: the F_max [N] a simulation accepts: from a myofibril's (≈ 1 µN; a single sarcomere
+#: ≈ 1 nN) to far beyond the largest muscles' (a few kN). The model is scale-free in F_max
+#: (the force balance is divided by it), so a value outside runs without complaint and
+#: reports forces of 1e12 N or 1e-300 N: the number is wrong (a unit mix-up, a failed
+#: estimate), not the simulation, and it is refused at the input.
+F_MAX_RANGE = (1e-9, 1e6)
+#: adaptive states a simulator keeps from before its resets (:meth:`Simulator.restore`)
+KEPT_STATES = 16
 
 
 def _delegated(name: str, doc: str) -> property:
@@ -94,8 +103,36 @@ class Simulator:
             self.backend = IdasBackend(trial, self.pulse_width, **grid,
                                        options=self.idas_options)
             if params_for_grid is not None:
+                self._check_params(params_for_grid)
                 self.backend.build(params_for_grid)
+        self._params_for_grid = params_for_grid
+        self._last_sens = None      # the parameter vector of the last sensitivities
+        self._kept: list = []       # (parameter vector, adaptive state) from before resets
         self.build_time = time.perf_counter() - t0
+
+    def reset(self) -> "Simulator":
+        """Forget what earlier runs adapted, and return this simulator.
+
+        Collocation: the substeps that earlier parameter values needed (refinement only
+        adds them), the stepper tier that last settled and the multi-sample plan; IDAS: a
+        fixed grid sized from an earlier run's parameters (not from ``params_for_grid``).
+        Afterwards the simulator computes what a new one computes, bit for bit (test):
+        the compiled steps stay loaded, and the next run redoes only the refinement passes
+        its own parameters need. A fit resets its simulators at every start
+        (``estimation.simulator``), so that a start's numbers do not depend on what the
+        process ran before it and a resumed fit repeats an uninterrupted one exactly."""
+        if self.method == "collocation":
+            if self._last_sens is not None:
+                p = self._last_sens
+                self._kept = [k for k in self._kept if not _same(k[0], p)][-(KEPT_STATES - 1):]
+                self._kept.append((p, self.backend.adaptive_state()))
+            self._last_sens = None
+            self.backend.reset()
+        elif self._params_for_grid is None:
+            self.backend = IdasBackend(self.trial, self.pulse_width, dxi=self.dxi,
+                                       x_lo=self.x_lo, x_hi=self.x_hi,
+                                       options=self.idas_options)
+        return self
 
     model = _delegated("model", "The model of the bond-length grid integrated.")
     grid = _delegated("grid", "The integration grid (samples, stimulus edges, substeps).")
@@ -110,7 +147,31 @@ class Simulator:
     substeps = _delegated("substeps", "The equal steps of every base interval.")
     Ustep = _delegated("Ustep", "The steps' inputs (:attr:`U` with dt for t_k).")
 
+    def restore(self, params: Parameters) -> bool:
+        """Take up again the adaptive state this simulator had after its last sensitivity
+        pass at ``params`` (to 1e-12 relative) before a :meth:`reset`; False when it kept
+        none (another process, or more than :data:`KEPT_STATES` resets ago).
+
+        What a fit's summary uses for a best start that a checkpoint holds: where that
+        start ran in this process, the summary's Jacobian at its end point is then the
+        start's own last one, as in an uninterrupted fit (docs/numerics.md)."""
+        if self.method != "collocation":
+            return False
+        p = params.to_vector()
+        for q, state in reversed(self._kept):
+            if _same(q, p):
+                self.backend.set_adaptive_state(state)
+                return True
+        return False
+
     def _check_params(self, params: Parameters):
+        """Refuse parameters this simulator cannot run, or that no muscle has
+        (:data:`F_MAX_RANGE`), with a one-line ``ValueError``."""
+        lo, hi = F_MAX_RANGE
+        if not lo <= params.F_max <= hi:
+            raise ValueError(f"trial {self.trial.name!r}: parameter F_max = {params.F_max:.3g} N "
+                             f"is not a plausible maximal isometric force (expected "
+                             f"{lo:g} to {hi:g} N)")
         if params.pulse_width != self.pulse_width:
             raise ValueError(f"trial {self.trial.name!r}: the simulator was built for pulse width "
                              f"{self.pulse_width} s, parameters have {params.pulse_width} s")
@@ -153,7 +214,13 @@ class Simulator:
         if unknown:
             raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
         self._check_params(params)
-        return self.backend.sensitivities(params, names)
+        out = self.backend.sensitivities(params, names)
+        self._last_sens = params.to_vector()
+        return out
+
+
+def _same(p: np.ndarray, q: np.ndarray) -> bool:
+    return p.shape == q.shape and bool(np.all(np.abs(p - q) <= 1e-12 * np.abs(q)))
 
 
 def simulate(params: Parameters, trial: Trial, method: str = "collocation", **options) -> SimulationResult:

@@ -20,26 +20,39 @@ scheduler. Then, over all animals, **cross-validation** (:mod:`huxley_casadi.pro
 the article's Table 4: ``DIR/crossval/``) and the **report** (:mod:`huxley_casadi.reporting`:
 ``DIR/report.md``, ``DIR/report.html``, ``DIR/figures/``, ``DIR/tables/``).
 
-A stage whose result file exists and was made with the same options is not redone, so
-rerunning the same command resumes: finished animals are skipped, an interrupted
-identification continues from its checkpoint (finished starts are kept). ``fresh=True``
-redoes everything.
+A stage whose result file exists and was made with the same options from the same data
+is not redone, so rerunning the same command resumes: finished animals are skipped, an
+interrupted identification continues from its checkpoint (finished starts are kept).
+"The same data" is each animal's content (:func:`~.study_task.data_keys`), not the
+file's path: changing one animal's trials redoes that animal (and the cross-validation),
+and a moved recording redoes nothing. ``fresh=True`` redoes everything.
+
+One study at a time works in a directory: :func:`study_lock` holds ``DIR/.study.lock``
+(an OS file lock, released when its process ends however it ends) for the whole run,
+``--report-only`` too, and ``DIR/.study.lock.json`` says who holds it; a second study
+into the directory stops at once with a :class:`UserError` naming the first.
 
 ``quick=True`` runs a reduced study (:data:`~huxley_casadi.workflows.quick.QUICK`): the
 first two animals (unless ``animals`` are given), a subset of the trials of each
 (written to ``DIR/quick_data.h5``), one start per fit, one static/dynamic round. It shows
 the whole pipeline and report in minutes; its numbers are not the article's procedure
-(fewer trials constrain the dynamic parameters less).
+(fewer trials constrain the dynamic parameters less). ``data`` may not be that file itself:
+the study would overwrite its own input.
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
+import os
+import socket
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from filelock import FileLock, Timeout
 
 from ..errors import EXIT_OK, EXIT_SOLVER_FAILURE, EXIT_USER_ERROR, SolverFailure, UserError
 from ..io import load_animals, read_provenance
@@ -51,15 +64,16 @@ from ..processes import run_in_processes
 from ..records import Settings, file_sha256, provenance, write_json
 from ..reporting import write_report
 from .quick import QUICK, QUICK_DATA, quick_trials, write_quick_data
-from .study_task import (CROSSVAL_DIR, IDENT_DIR, LOG_DIR, STATE_FILE, guarded_task, read_json,
-                         run_on_dask, stage_error)
+from .study_task import (CROSSVAL_DIR, IDENT_DIR, LOG_DIR, STATE_FILE, data_keys, guarded_task,
+                         read_json, run_on_dask, stage_error)
 
 #: the options whose default is the mode's (QUICK or FULL)
 _MODE_OPTIONS = ("starts", "static_starts", "max_rounds", "samples_per_step", "joint",
                  "joint_single_pass", "refine_solver")
 #: defaults of the full study: those of an identification (``IdentifySettings()``)
 FULL = {name: getattr(IdentifySettings(), name) for name in _MODE_OPTIONS}
-
+#: the lock of a study directory, and who holds it
+LOCK_FILE, LOCK_INFO = ".study.lock", ".study.lock.json"
 
 
 @dataclass(frozen=True)
@@ -173,6 +187,71 @@ class StudySummary:
         return EXIT_SOLVER_FAILURE if kinds else EXIT_OK
 
 
+def _alive(pid) -> bool:
+    """Whether process ``pid`` runs on this host."""
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:             # (it runs, under another user)
+        return True
+    except (OSError, ValueError, TypeError, OverflowError):
+        return False
+    return True
+
+
+def _holder(out: Path) -> str:
+    """Who holds the lock of ``out``, from ``DIR/.study.lock.json``."""
+    info = read_json(out / LOCK_INFO)
+    if isinstance(info, dict) and "pid" in info and (
+            info.get("host") != socket.gethostname() or _alive(info["pid"])):
+        return (f"the study of pid {info['pid']} on host {info.get('host', '?')} since "
+                f"{info.get('started', '?')}")
+    return f"another study (it holds {out / LOCK_FILE})"
+
+
+@contextmanager
+def study_lock(out):
+    """Hold the study directory ``out`` (it exists) for one study: the exclusive lock
+    ``out/.study.lock`` (:mod:`filelock`, not waiting for it), and ``out/.study.lock.json``
+    with this process's pid, host, start time and command line. Held by another process:
+    :class:`UserError` naming it. A dead holder leaves no lock (the OS releases it with
+    the process); its stale ``.study.lock.json`` is overwritten."""
+    out = Path(out)
+    lock = FileLock(str(out / LOCK_FILE), timeout=0)
+    try:
+        lock.acquire()
+    except Timeout:
+        raise UserError(f"{out} is in use by {_holder(out)}") from None
+    info = dict(pid=os.getpid(), host=socket.gethostname(),
+                started=time.strftime("%Y-%m-%d %H:%M:%S"), argv=list(sys.argv))
+    try:
+        write_json(out / LOCK_INFO, info)
+        yield info
+    finally:
+        try:
+            if (read_json(out / LOCK_INFO) or {}).get("pid") == info["pid"]:
+                (out / LOCK_INFO).unlink()
+        except OSError:
+            pass
+        lock.release()
+
+
+def _refuse_own_input(data: Path, out: Path) -> None:
+    """:class:`UserError` when ``data`` is the quick study's recording ``out/quick_data.h5``
+    (the study would write its input over)."""
+    q = out / QUICK_DATA
+    same = data.resolve() == q.resolve()
+    if not same and q.exists():
+        try:
+            same = os.path.samefile(data, q)
+        except OSError:
+            pass
+    if same:
+        raise UserError(f"--quick --data {data}: that is the quick study's own subset "
+                        f"{q}, which it rewrites; pass the full recording")
+
+
 def _hms(s: float) -> str:
     m, s = divmod(int(round(s)), 60)
     h, m = divmod(m, 60)
@@ -205,7 +284,7 @@ def run_study(settings: StudySettings, stream=None) -> StudySummary:
 
     Bad input raises :class:`UserError` before anything runs. A stage that fails for an
     animal does not stop the others: its error is in ``summary.errors`` (and in the
-    report), and ``summary.exit_code`` is 1 (bad input) or 2 (a solver failure).
+    report), and ``summary.exit_code`` is 1 (bad input) or 3 (a solver failure).
     """
     out_stream = stream or sys.stderr
 
@@ -215,9 +294,15 @@ def run_study(settings: StudySettings, stream=None) -> StudySummary:
     t_start = time.perf_counter()
     o = settings.resolved()
     out = Path(o.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: a file, not a study directory")
     if o.report_only:
+        if not out.is_dir():
+            raise UserError(f"{out}: no such study directory")
         summary = StudySummary(options=dataclasses.asdict(o), animals=[])
-        summary.report = write_report(out)
+        with study_lock(out):
+            summary.report = write_report(out)
+        _say_unreadable(summary.report, say)
         say(f"report written: {summary.report['markdown']}, {summary.report['html']}")
         return summary
     if not o.data:
@@ -225,7 +310,20 @@ def run_study(settings: StudySettings, stream=None) -> StudySummary:
     data = Path(o.data)
     if not data.exists():
         raise UserError(f"{data}: no such file")
+    if o.quick:
+        _refuse_own_input(data, out)
     out.mkdir(parents=True, exist_ok=True)
+    with study_lock(out):
+        return _run(o, data, out, say, t_start)
+
+
+def _say_unreadable(report: dict, say) -> None:
+    for problem in report.get("unreadable", []):
+        say(f"warning: {problem}: left out of the report")
+
+
+def _run(o: StudySettings, data: Path, out: Path, say, t_start: float) -> StudySummary:
+    """The study in the directory ``out`` it holds (:func:`run_study`)."""
     animals = load_animals(data)            # the checks: DataError (a UserError) on errors
     ids = _select_animals(list(animals), o.animals, data)
     if o.quick and o.animals is None:
@@ -301,7 +399,9 @@ def run_study(settings: StudySettings, stream=None) -> StudySummary:
     t_rep = time.perf_counter()
     try:
         summary.report = write_report(out)
+        _say_unreadable(summary.report, say)
     except UserError as e:
+        say(f"report failed: {e}")
         summary.errors.append(dict(animal=None, **stage_error("report", e)))
     summary.timings["report"] = time.perf_counter() - t_rep
     summary.timings["total"] = time.perf_counter() - t_start
@@ -319,25 +419,26 @@ def run_study(settings: StudySettings, stream=None) -> StudySummary:
 
 def crossvalidate(data, out: Path, ids, o: StudySettings, say) -> dict | None:
     """Table 4 over the identified animals of ``ids`` (:mod:`huxley_casadi.problems.crossval`), written to
-    ``out/crossval``; skipped when the stored matrix was made from the same fits.
+    ``out/crossval``; skipped when the stored matrix was made from the same fits of the
+    animals with the same trials (their :func:`~.study_task.data_keys`).
 
     Returns ``dict(status, animals, mean, sd, wall_time)``, with ``error`` when it failed;
     None with fewer than two identified animals.
     """
     ident = out / IDENT_DIR
-    fits, shas = {}, {}
+    fits, made_from = {}, {}
     for k in ids:
         p = ident / f"animal_{k}.json"
         d = read_json(p)
         if d is None or "parameters" not in d:
             continue
         fits[str(k)] = Parameters.from_dict(d["parameters"])
-        shas[str(k)] = file_sha256(p)
+        made_from[str(k)] = [file_sha256(p), data_keys(data, k)["animal_sha256"]]
     if len(fits) < 2:
         say(f"cross-validation skipped: {len(fits)} identified animal(s), it needs 2")
         return None
-    key = hashlib.sha256(json.dumps([str(data), file_sha256(data), sorted(shas.items())]).encode()
-                         ).hexdigest()
+    # the fits and the animals' trials, not the file's path nor its other animals
+    key = hashlib.sha256(json.dumps(sorted(made_from.items())).encode()).hexdigest()
     cv_dir = out / CROSSVAL_DIR
     old = None if o.fresh else read_json(cv_dir / "crossval.json")
     if old is not None and old.get("study_key") == key:

@@ -4,14 +4,26 @@
 animal (docs/model.md §8; the stages of :mod:`huxley_casadi.workflows.study`), skipping
 a stage whose result exists and was made from the same data with the same settings, and
 reports each stage's status instead of raising.
+
+"The same data" is the animal's content, not the file's path: :func:`data_keys` digests
+what the recording holds of the animal (``/animals/<id>``, docs/data_format.md) and of
+its truth (``/provenance/truth/<id>``), so a changed animal is redone and the others of
+the file are not, and a moved file is no reason to redo anything. A result whose
+workflow does not record these digests (the identification, the energetics) gets a
+sidecar ``input_<result>.json`` (:func:`write_stamp`) that holds them together with the
+SHA-256 of the result file it describes; the model checks record them themselves.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 import traceback
 from pathlib import Path
+
+import h5py
+import numpy as np
 
 from ..errors import SolverFailure, UserError
 from ..io import load_animals
@@ -30,17 +42,111 @@ STATE_FILE = "study.json"
 # ---------------------------------------------------------------------------------------
 # one animal's task (runs in a worker process or on a Dask worker)
 # ---------------------------------------------------------------------------------------
-def identification_done(path: Path, data, settings: IdentifySettings) -> bool:
+def _tree_sha256(group) -> str:
+    """SHA-256 of an HDF5 group: every member's name (in the file's order, which is the
+    trials' protocol order), attributes and values (as read, so compression does not
+    count)."""
+    h = hashlib.sha256()
+
+    def value(v) -> bytes:
+        if isinstance(v, bytes):
+            return v
+        if isinstance(v, str):
+            return v.encode()
+        a = np.asarray(v)
+        if a.dtype.kind in "OSUV":
+            return repr(a.tolist()).encode()
+        return f"{a.dtype.str}{a.shape}".encode() + np.ascontiguousarray(a).tobytes()
+
+    def add(name: str, obj) -> None:
+        h.update(f"\0{name}\0".encode())
+        for k in sorted(obj.attrs):
+            h.update(f"@{k}=".encode() + value(obj.attrs[k]))
+        if isinstance(obj, h5py.Dataset):
+            h.update(b"=" + value(obj[()]))
+        else:
+            for child in obj:
+                add(f"{name}/{child}", obj[child])
+
+    add("", group)
+    return h.hexdigest()
+
+
+def data_keys(data, animal) -> dict:
+    """What the results of animal ``animal`` depend on in the recording ``data``:
+    ``animal_sha256``, the SHA-256 of its group ``/animals/<id>`` (metadata, trials in
+    their order, every sample; docs/data_format.md), and ``truth_sha256``, that of
+    ``/provenance/truth/<id>`` (None when the file has no truth for it)."""
+    try:
+        with h5py.File(data, "r") as f:
+            g = f.get(f"animals/{animal}")
+            if not isinstance(g, h5py.Group):
+                raise UserError(f"{data}: no animal {animal!r}")
+            t = f.get(f"provenance/truth/{animal}")
+            return dict(animal_sha256=_tree_sha256(g),
+                        truth_sha256=_tree_sha256(t) if isinstance(t, h5py.Group) else None)
+    except OSError as e:
+        raise UserError(f"{data}: cannot read the recording ({e})") from None
+
+
+def stamp_path(result: Path) -> Path:
+    """The sidecar of a result file: ``input_<stem>.json`` beside it (a name that the
+    ``animal_*.json`` and ``energetics_*.json`` patterns of the readers do not match)."""
+    result = Path(result)
+    return result.with_name(f"input_{result.stem}.json")
+
+
+def write_stamp(result: Path, keys: dict) -> None:
+    """Record that ``result`` (as it is now: its SHA-256) was made from the data ``keys``
+    (:func:`data_keys`) describe."""
+    write_json(stamp_path(result), dict(result=Path(result).name,
+                                        result_sha256=file_sha256(result), **keys))
+
+
+def stamp_matches(result: Path, keys: dict) -> bool | None:
+    """Whether ``result`` was made from the data ``keys`` describe, by its sidecar: True
+    or False; None when there is no sidecar for this very file (none, unreadable, or one
+    of an earlier version of the result: the result was written without the study)."""
+    try:
+        st = json.loads(stamp_path(result).read_text())
+        if st["result_sha256"] != file_sha256(result):
+            return None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return all(st.get(k) == v for k, v in keys.items())
+
+
+def _newer(data, path: Path) -> bool:
+    """Whether the file ``data`` was modified after ``path`` was written."""
+    try:
+        return os.stat(data).st_mtime_ns > os.stat(path).st_mtime_ns
+    except OSError:
+        return False
+
+
+def identification_done(path: Path, data, settings: IdentifySettings,
+                        keys: dict | None = None) -> bool:
     """Whether ``animal_K.json`` exists and was made from the same data with the same
-    settings (as the identification applied and recorded them)."""
+    settings (as the identification applied and recorded them).
+
+    The same data: with ``keys`` (:func:`data_keys`' ``animal_sha256``) and a sidecar of
+    the file (:func:`stamp_matches`), the animal's content, whatever the file's path. A
+    result without the sidecar (written by ``huxley-casadi identify``, or by a study
+    interrupted before it stamped the result) counts when it names ``data``'s path and
+    ``data`` was not modified after it.
+    """
     try:
         d = json.loads(path.read_text())
         o = d["provenance"]["options"]
     except (OSError, ValueError, KeyError, TypeError):
         return False
+    stamped = None if keys is None else stamp_matches(path, keys)
+    if stamped is False:
+        return False
+    if stamped is None and (o.get("data") != str(data) or _newer(data, path)):
+        return False
     s, a = settings, settings.applied()
-    want = dict(data=str(data), starts=s.starts, static_starts=s.static_starts,
-                max_rounds=s.max_rounds)
+    want = dict(starts=s.starts, static_starts=s.static_starts, max_rounds=s.max_rounds)
     if any(o.get(k) != v for k, v in want.items()):
         return False
     if d["provenance"].get("seeds", {}).get("static") != s.seed:
@@ -80,6 +186,7 @@ def animal_task(spec: dict) -> dict:
     settings = IdentifySettings.from_dict(spec["identify"])
     out = Path(spec["out"])
     k = spec["animal"]
+    fresh = spec["fresh"]
     stages, errors = {}, []
     ident_path = out / IDENT_DIR / f"animal_{k}.json"
     checks_path = out / CHECKS_DIR / f"checks_{k}.json"
@@ -88,25 +195,50 @@ def animal_task(spec: dict) -> dict:
     result = dict(animal=str(k), stages=stages, errors=errors)
 
     def stage(name, fn):
+        """Run ``fn`` as stage ``name``: "skipped" when it returns that, else "done"."""
         ts = time.perf_counter()
         try:
-            fn()
-            stages[name] = dict(status="done", wall_time=time.perf_counter() - ts)
+            status = fn() or "done"
+            stages[name] = dict(status=status, wall_time=time.perf_counter() - ts)
             return True
         except (UserError, SolverFailure, Exception) as e:   # a stage fails, the study goes on
             stages[name] = dict(status="failed", wall_time=time.perf_counter() - ts)
             errors.append(stage_error(name, e))
             return False
 
+    def skip_or_make(path: Path, keys: dict, recorded: bool, make):
+        """The stage of the result file ``path``: "skipped" when its sidecar says it was
+        made from ``keys``' data, or, without one, when ``recorded`` (its own record of the
+        data file's SHA-256 matches; the sidecar is written then); else ``make()`` and the
+        sidecar."""
+        stamped = None if fresh else stamp_matches(path, keys)
+        if stamped or (stamped is None and not fresh and recorded):
+            if stamped is None:
+                write_stamp(path, keys)
+            return "skipped"
+        make()
+        write_stamp(path, keys)
+        return None
+
+    keys = {}
+
+    def identification():
+        keys.update(data_keys(spec["data"], k))
+        want = dict(animal_sha256=keys["animal_sha256"])
+        if not fresh and identification_done(ident_path, spec["data"], settings, want):
+            if stamp_matches(ident_path, want) is None:
+                write_stamp(ident_path, want)
+            return "skipped"
+        identify(spec["data"], k, settings, out=out / IDENT_DIR, fresh=fresh, progress=True,
+                 stream=log)
+        write_stamp(ident_path, want)
+        return None
+
     with open(log_path, "a") as log:
         print(f"--- study task, animal {k}, {time.strftime('%Y-%m-%d %H:%M:%S')}", file=log,
               flush=True)
         # 1. identification
-        if not spec["fresh"] and identification_done(ident_path, spec["data"], settings):
-            stages["identification"] = dict(status="skipped", wall_time=0.0)
-        elif not stage("identification", lambda: identify(
-                spec["data"], k, settings, out=out / IDENT_DIR, fresh=spec["fresh"],
-                progress=True, stream=log)):
+        if not stage("identification", identification):
             result["wall_time"] = time.perf_counter() - t0
             return result
         ident = read_json(ident_path)
@@ -117,15 +249,17 @@ def animal_task(spec: dict) -> dict:
         if spec["truth"]:
             truth = truth_parameters(spec["data"], a.id)
 
-        # 2. model checks (Fig. 2, truth RMSE)
-        old = None if spec["fresh"] else read_json(checks_path)
-        if (old is not None and old.get("identification_sha256") == ident_sha
-                and old.get("data_sha256") == data_sha):
+        # 2. model checks (Fig. 2, truth RMSE): they record what they were made from
+        made_from = dict(identification_sha256=ident_sha, **keys)
+        old = None if fresh else read_json(checks_path)
+        if old is not None and old.get("identification_sha256") == ident_sha and (
+                all(old.get(n) == v for n, v in made_from.items())
+                or ("animal_sha256" not in old and old.get("data_sha256") == data_sha)):
             stages["checks"] = dict(status="skipped", wall_time=0.0)
         else:
             def checks():
                 d = model_checks(a, ident, truth)
-                d.update(identification_sha256=ident_sha, data_sha256=data_sha)
+                d.update(made_from, data_sha256=data_sha)
                 write_json(checks_path, d)
             stage("checks", checks)
 
@@ -135,25 +269,22 @@ def animal_task(spec: dict) -> dict:
             stages["energetics"] = dict(status="no metabolic trials", wall_time=0.0)
         else:
             en_path = out / ENERGETICS_DIR / f"energetics_{a.id}.json"
-            old = None if spec["fresh"] else read_json(en_path)
-            prov = (old or {}).get("provenance", {})
-            if prov.get("parameters_sha256") == ident_sha and prov.get("data_sha256") == data_sha:
-                stages["energetics"] = dict(status="skipped", wall_time=0.0)
-            else:
-                stage("energetics", lambda: fit_energetics(
-                    spec["data"], a.id, str(ident_path),
-                    EnergeticsSettings(figures=True, sim_method=spec["sim_method"]),
-                    out=out / ENERGETICS_DIR))
+            prov = (read_json(en_path) or {}).get("provenance", {})
+            stage("energetics", lambda: skip_or_make(
+                en_path, dict(parameters_sha256=ident_sha, **keys),
+                prov.get("parameters_sha256") == ident_sha and prov.get("data_sha256") == data_sha,
+                lambda: fit_energetics(spec["data"], a.id, str(ident_path),
+                                       EnergeticsSettings(figures=True,
+                                                          sim_method=spec["sim_method"]),
+                                       out=out / ENERGETICS_DIR)))
             if truth is not None:
                 en_path = out / ENERGETICS_TRUTH_DIR / f"energetics_{a.id}.json"
-                old = None if spec["fresh"] else read_json(en_path)
-                if old is not None and old.get("provenance", {}).get("data_sha256") == data_sha:
-                    stages["energetics_truth"] = dict(status="skipped", wall_time=0.0)
-                else:
-                    stage("energetics_truth", lambda: fit_energetics(
-                        spec["data"], a.id, None,
-                        EnergeticsSettings(sim_method=spec["sim_method"]), truth=True,
-                        out=out / ENERGETICS_TRUTH_DIR))
+                prov = (read_json(en_path) or {}).get("provenance", {})
+                stage("energetics_truth", lambda: skip_or_make(
+                    en_path, keys, prov.get("data_sha256") == data_sha,
+                    lambda: fit_energetics(spec["data"], a.id, None,
+                                           EnergeticsSettings(sim_method=spec["sim_method"]),
+                                           truth=True, out=out / ENERGETICS_TRUTH_DIR)))
         for e in errors:
             print(f"{e['stage']} failed ({e['kind']}): {e['message']}", file=log)
             if e.get("traceback"):
