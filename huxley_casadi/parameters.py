@@ -286,7 +286,7 @@ def read_parameters(source, energetics=None) -> tuple[Parameters, tuple[str, ...
     return params, tuple(n for n in Parameters.NAMES if n not in flat)
 
 
-def _as_mapping(source) -> Mapping:
+def result_mapping(source) -> Mapping:
     """A result as a mapping: a mapping itself, an object's ``to_dict()``, or a JSON file
     (a path) that holds an object."""
     if isinstance(source, Mapping):
@@ -343,7 +343,7 @@ def _close_name(key) -> str | None:
 def _flat_parameters(source) -> dict[str, float]:
     """The given code names → values of a result, by the rules of :func:`read_parameters`;
     bad input raises ``ValueError`` naming the field."""
-    d = _as_mapping(source)
+    d = result_mapping(source)
     names = set(Parameters.NAMES)
     is_result = any(k in SECTIONS or k in RESULT_KEYS for k in d)
     sections: list[tuple[str, Mapping]] = []

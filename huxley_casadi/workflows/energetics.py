@@ -27,7 +27,7 @@ from pathlib import Path
 from .._version import __version__
 from ..errors import UserError
 from ..io import load_animals, read_provenance
-from ..parameters import ENERGETIC, Parameters
+from ..parameters import ENERGETIC, Parameters, result_mapping
 from ..problems import energetics as problem
 from ..records import Settings, file_sha256, jsonable, write_json
 from ..reporting import energetics_figures as figs
@@ -95,10 +95,9 @@ def parameters_of(source, animal_id) -> Parameters:
     """Parameters from an identification result (path, dict or result object) or a flat
     JSON of code names, checked to be of animal ``animal_id`` when it says whose they are."""
     try:
-        d = source.to_dict() if hasattr(source, "to_dict") else (
-            source if isinstance(source, dict) else json.loads(Path(source).read_text()))
-    except (OSError, ValueError) as e:
-        raise UserError(f"{source}: cannot read parameters: {e}") from None
+        d = result_mapping(source)          # (read once, by the one parameter parser)
+    except ValueError as e:
+        raise UserError(f"{source}: {e}") from None
     if isinstance(d, dict) and d.get("animal") is not None and str(d["animal"]) != str(animal_id):
         raise UserError(f"{source}: parameters of animal {d['animal']}, not of animal {animal_id}")
     try:
