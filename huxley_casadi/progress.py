@@ -1,0 +1,1 @@
+"""Console progress with elapsed and remaining time for the long workflows."""
