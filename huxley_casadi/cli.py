@@ -12,14 +12,14 @@ import argparse
 import sys
 
 from ._version import __version__
-from .commands import (check, crossval, energetics, export, identify, import_csv, lab, plot,
-                       simulate, study)
+from .commands import (check, crossval, design, energetics, export, identify, import_csv, lab,
+                       plot, simulate, study)
 from .commands.common import run_command
 from .errors import EXIT_CODES_HELP, EXIT_USER_ERROR
 
 #: the subcommands' modules, in the order of ``--help``
 COMMANDS = (simulate, check, import_csv, plot, lab, identify, crossval, energetics, study,
-            export)
+            design, export)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,7 +60,7 @@ import numpy as np
 
 from . import elements, rates
 from ._math import Phi, phi
-from .model import HuxleyModel
+from .model import HuxleyModel, isometric_moment
 
 # Radau IIA, two stages
 _C = (1.0 / 3.0, 1.0)
@@ -82,6 +82,24 @@ def inner_sample_names(samples: int) -> tuple[str, ...]:
 #: extra outputs of a step, after the model's (see HuxleyModel.OUTPUTS): how far the window
 #: lagged [h], the final Newton residual, the number of extra Newton iterations taken
 STEP_EXTRAS = ("lag", "newton_res", "newton_extra")
+#: outputs of the plain step with every output (``outputs="all"``), after the model's: the
+#: exact integrals over the step of J1, J2 [−] (normalised detachments, Eqn 11) and of γ
+#: [s] (Eqn 12), and the attached mass that left the window at the right edge in the step
+#: [h] (:meth:`RadauStepper._pre`). The fluxes are the collocation's own quadrature,
+#: dt Σ_i b_i J(stage i) with Radau IIA's weights b = (3/4, 1/4): the integral of the flux
+#: that the step's stage values carry, so that dt Σ_i b_i Σ_j g_ij N_ij Δξ equals
+#: Δξ Σ_j (n_j,0 − n_j,end) + dt Σ_i b_i Σ_j (α_ij − f_ij N_ij) Δξ to rounding (Eqn 7's
+#: Radau IIA equations, stiffly accurate); the reservoir's A0 (1 − e^{−g2 dt}) and γ's
+#: exact integral are added in closed form
+STEP_INTEGRALS = ("int_j1", "int_j2", "int_gamma", "n_lost")
+#: outputs after :data:`STEP_INTEGRALS` (``outputs="all"``): the step's local error
+#: estimate (:func:`local_error`) of the CE force, Δξ Σ_j |e_j x_j| / M₀ [F_max], and of
+#: the attached mass, Δξ Σ_j |e_j| [h] (what the detachment integrals inherit)
+STEP_ERRORS = ("err_force", "err_mass")
+#: b̂0 of the embedded formula of :func:`local_error`
+GAMMA0 = 0.25
+#: Radau IIA's quadrature weights (the last row of A)
+_B = _A[1]
 #: normals farther than this many σ from their kink are exactly 0 or 1 in double precision
 _TAIL = 8.5
 #: unrolled variant: a step whose last Newton/chord residual (force balance / F_max) is
@@ -96,6 +114,21 @@ SENS_DIRECTIONS = 3
 #: window has 131) get the split sensitivity step; smaller ones keep the fused one, ~15 %
 #: faster to run (measured at Δξ = 0.025 h: 16.3 s against 18.8 s for a 4200-step trial)
 SENS_FUSE_POINTS = 200
+
+
+def local_error(rate, beta0, dt):
+    """The local error estimate of a step for a material point (elementwise), from dn/dt
+    (Eqn 7) at the step's start and at the two stages (``rate`` = [ṅ0, ṅ1, ṅ2]).
+
+    The embedded formula of order 2 that takes ṅ at the start (Hairer & Wanner, Solving
+    ODEs II, IV.8): n̂ = n0 + dt (b̂0 ṅ0 + b̂1 ṅ1 + b̂2 ṅ2) with b̂0 = :data:`GAMMA0` and
+    order 2 at c = (1/3, 1) gives n̂ − n_end = dt b̂0 (ṅ0 − 3/2 ṅ1 + 1/2 ṅ2) (≈ dt³ b̂0 n⁽³⁾/6
+    where smooth), filtered as in RADAU5 by (1 − dt b̂0 J)⁻¹ with J the point's own
+    Jacobian −β0 = −(f + g) at the start (the coupling through l̃_CE left out): on a stiff
+    point (β dt ≫ 1, detachment at g2 on x < 0) the raw difference would report the
+    fast transient that Radau IIA damps (L-stable), not an error."""
+    e = dt * GAMMA0 * (rate[0] - 1.5 * rate[1] + 0.5 * rate[2])
+    return e / (1 + dt * GAMMA0 * beta0)
 
 
 def collocation_solve(n0, alpha, beta, dt):
@@ -176,7 +209,8 @@ class RadauStepper:
     def output_names(self) -> tuple[str, ...]:
         base = HuxleyModel.OUTPUTS if self.outputs == "all" else self.OUTPUT_NAMES_FORCE
         inner = tuple(f"force{j}" for j in range(1, self.samples))
-        return tuple(base) + inner + STEP_EXTRAS
+        integrals = STEP_INTEGRALS + STEP_ERRORS if self.outputs == "all" else ()
+        return tuple(base) + inner + integrals + STEP_EXTRAS
 
     @property
     def n_input(self) -> int:
@@ -235,10 +269,11 @@ class RadauStepper:
              else float(kind) for j, xc in enumerate(centres)]
         return ca.vertcat(*w)
 
-    def _stages(self, Z, n0, q, lm, c, dt, P, k, A=None):
+    def _stages(self, Z, n0, q, lm, c, dt, P, k, A=None, first: bool = False):
         """Stage values N1, N2 of every point and the two stage residuals, for stage
         lengths Z (l̃_CE); ``A`` the reservoir moments (A0, A1) at the two stages.
-        Returns (res, N2, x2, (f2, g2)), the rates at the second stage (the step's end)."""
+        Returns (res, N2, x2, (f2, g2)), the rates at the second stage (the step's end),
+        and with ``first`` also (N1, x1, (f1, g1)) of the first stage."""
         m = self.model
         offs = ca.DM(m.grid.offsets)
         xs, alpha, beta, lce, fgs = [], [], [], [], []
@@ -258,6 +293,8 @@ class RadauStepper:
         # the pruned rates serve M₀ at the current phase too (Eqn 10, model.isometric_moment)
         res = ca.vertcat(m.force_balance(N1, lce[0], lm[0], xs[0], mom[0], fgs[0]),
                          m.force_balance(N2, lce[1], lm[1], xs[1], mom[1], fgs[1]))
+        if first:
+            return res, N2, xs[1], fgs[1], (N1, xs[0], fgs[0])
         return res, N2, xs[1], fgs[1]
 
     def _shift(self, n, m):
@@ -312,20 +349,32 @@ class RadauStepper:
         leaving = ca.if_else(j < -m, 1.0, 0.0) * n * mdl.grid.dxi
         A0 = A0 + ca.sum1(leaving)
         A1 = A1 + ca.dot(leaving, j * mdl.grid.dxi - c)
+        # points leaving at the right (m > 0: old points N − m … N − 1) at x > x_hi: their
+        # attached mass (lost: counted, and its largest n, which the edge check watches)
+        right = ca.if_else(j >= N - m, 1.0, 0.0) * n
+        lost, lost_max = ca.sum1(right) * mdl.grid.dxi, ca.mmax(ca.fabs(right))
         n = self._shift(n, m)
         c = c + m * mdl.grid.dxi
         # γ exactly (linear ODE with constant stimulus on the step, Eqn 6); q by Eqn 5
         tau = P["tau_deact"] + (P["tau_act"] - P["tau_deact"]) * stim
         gam = [stim + (gamma - stim) * ca.exp(-ci * dt / tau) for ci in _C]
         qs = ca.vertcat(*[elements.active_state(g_, P["kappa"], P["n_coop"]) for g_ in gam]) * xb
+        # q·f_isom at the step's start (the local error estimate's dn/dt there)
+        qf0 = (elements.active_state(gamma, P["kappa"], P["n_coop"]) * xb
+               * elements.f_isom(z * P["l_ce_opt"], P["l_ce_opt"], P["width"]))
         lm = ca.vertcat(*[a[0] + a[1] * t_ + a[2] * t_ ** 2 + a[3] * t_ ** 3
                           for t_ in (ci * dt for ci in _C)])
         # predictor: the CE velocity of the last step, extrapolated (O(dt²) where smooth)
         Z0 = z + zdot * ca.vertcat(*[ci * dt for ci in _C])
         decay = [ca.exp(-P["g2"] * ci * dt) for ci in _C]
         As = [(A0 * d, A1 * d) for d in decay]
+        # exact integrals over the step: the reservoir's detachments, ∫ g2 A0 e^{−g2 t} dt,
+        # and ∫ γ dt of Eqn 6's solution
+        int_res = A0 * (1 - decay[1])
+        int_gam = stim * dt + (gamma - stim) * tau * (1 - ca.exp(-dt / tau))
         return dict(n=n, c=c, gam=gam, qs=qs, lm=lm, dt=dt, Z0=Z0, k=k, A=As, z=z,
-                    zdot=zdot, inner=U[len(U_NAMES):])
+                    zdot=zdot, inner=U[len(U_NAMES):], int_res=int_res, int_gam=int_gam,
+                    lost=lost, lost_max=lost_max, qf0=qf0)
 
     def _post(self, Z, pre):
         """State after the step and outputs at its end, for stage lengths Z (SX)."""
@@ -337,8 +386,8 @@ class RadauStepper:
         mdl = self.model
         P = mdl.P
         k, c, lm = pre["k"], pre["c"], pre["lm"]
-        res, n_new, x2, fg2 = self._stages(Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k,
-                                          pre["A"])
+        res, n_new, x2, fg2, (n1, x1, fg1) = self._stages(
+            Z, pre["n"], pre["qs"], lm, c, pre["dt"], P, k, pre["A"], first=True)
         z_new = Z[1]
         l_ce = z_new * P["l_ce_opt"]
         lag = ca.fmax(ca.fabs(k * Z[0] * P["l_ce_opt"] - c - mdl.grid.x_lo),
@@ -353,14 +402,55 @@ class RadauStepper:
             w = self._split_weight(x2, P["sigma"], P["x_split"])
             out = mdl.outputs_from(n_new, pre["gam"][1], l_ce, lm[1], x2, fg=fg2, w=w,
                                    moment=A1e + k * l_ce * A0e, flux_below=P["g2"] * A0e)
-            # the left edge feeds the reservoir; only the right edge can lose bridges
-            out["n_edge"] = ca.fabs(n_new[-1])
-            y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS])
+            # the left edge feeds the reservoir; only the right edge can lose bridges: the
+            # last point at the step's end, and every point that left the window in it
+            out["n_edge"] = ca.fmax(ca.fabs(n_new[-1]), pre["lost_max"])
+            w1 = self._split_weight(x1, P["sigma"], P["x_split"])
+            y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS],
+                           *self._step_integrals(pre, [fg1[1] * n1, fg2[1] * n_new],
+                                                 [w1, w]),
+                           *self._step_errors(Z, pre, (n1, fg1), (n_new, x2, fg2)))
         else:
             f_see = elements.see_force(lm[1] - l_ce, P["F_max"], P["l_see_slack"], P["eps_see"])
             y = ca.vertcat(f_see, res[1] * P["F_max"], ca.fabs(n_new[-1]),
                            *self._inner_forces(Z, pre, zdot))
         return X_new, ca.vertcat(y, lag, ca.mmax(ca.fabs(res))), res
+
+    def _step_errors(self, Z, pre, st1, st2) -> list:
+        """The :data:`STEP_ERRORS` of a step (SX), from the stages' (N1, (f1, g1)) and
+        (N2, x2, (f2, g2)) and the rates at the start (:func:`local_error`)."""
+        mdl, P, k, c = self.model, self.model.P, pre["k"], pre["c"]
+        (n1, (f1, g1)), (n2, x2, (f2, g2)) = st1, st2
+        x0 = ca.DM(mdl.grid.offsets) + k * pre["z"] * P["l_ce_opt"] - c
+        f0, g0 = mdl.rates_at(x0, self._normals(x0, P["sigma"]))
+        n0, qs = pre["n"], pre["qs"]
+        fiso = [elements.f_isom(Z[i] * P["l_ce_opt"], P["l_ce_opt"], P["width"]) for i in range(2)]
+        rate = [pre["qf0"] * f0 - (f0 + g0) * n0,
+                qs[0] * fiso[0] * f1 - (f1 + g1) * n1, qs[1] * fiso[1] * f2 - (f2 + g2) * n2]
+        e = local_error(rate, f0 + g0, pre["dt"])
+        dxi = mdl.grid.dxi
+        M0 = isometric_moment(f2, g2, x2, dxi)
+        return [dxi * ca.dot(ca.fabs(e), ca.fabs(x2)) / M0, dxi * ca.sum1(ca.fabs(e))]
+
+    def _step_integrals(self, pre, gn, w) -> list:
+        """The :data:`STEP_INTEGRALS` of a step (SX), from g N at the two stages (``gn``)
+        and the split weights there (``w``): Radau IIA's quadrature of the points' fluxes,
+        the reservoir's and γ's exact integrals. The bridges that left at the right (at
+        x > x_hi, where the split weight is 1 and g ≥ g1 x_hi + g3) are counted as
+        detached in J2 as they leave."""
+        dxi, dt = self.model.grid.dxi, pre["dt"]
+        tot = [ca.sum1(v) * dxi for v in gn]
+        split = [ca.dot(wi, v) * dxi for wi, v in zip(w, gn)]
+        return self._integrals_from_sums(pre, tot, split)
+
+    @staticmethod
+    def _integrals_from_sums(pre, tot, split) -> list:
+        """:meth:`_step_integrals` from the stage sums Δξ Σ g N (``tot``) and
+        Δξ Σ w g N (``split``) at the two stages."""
+        dt = pre["dt"]
+        j2 = dt * (_B[0] * split[0] + _B[1] * split[1])
+        j1 = dt * (_B[0] * tot[0] + _B[1] * tot[1]) - j2 + pre["int_res"]
+        return [j1, j2 + pre["lost"], pre["int_gam"], pre["lost"]]
 
     def _inner_forces(self, Z, pre, zdot_end) -> list:
         """F_SEE at the samples inside a step over several samples (SX).

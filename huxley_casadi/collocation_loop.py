@@ -116,8 +116,12 @@ class LoopStepper(RadauStepper):
         x2], dn/dt by Eqn 7 at N2.
 
         A pattern of three (:attr:`_runs_split`: the plain step's post-step with every
-        output) adds the point's terms of the detachment fluxes at the end (Eqn 11),
-        [g N2, w g N2] with w its split weight, and x_split as a fourth input."""
+        output) adds the point's terms of the detachment fluxes (Eqn 11) at the end and at
+        the first stage, [g N2, w g N2, g N1, w g N1] with w its split weight there (those
+        at the first stage for the step's quadrature of the fluxes,
+        :data:`collocation.STEP_INTEGRALS`), then those of the local error estimate,
+        [|e x2|, |e|] (:func:`collocation.local_error`), and x_split, l̃_CE and q·f_isom at
+        the step's start as inputs."""
         off, n0 = ca.SX.sym("off", points), ca.SX.sym("n0", points)
         sh = ca.SX.sym("sh", _N_SHARED)
         Z, c, k, qf, dt = sh[0:2], sh[2], sh[3], sh[4:6], sh[6]
@@ -156,9 +160,16 @@ class LoopStepper(RadauStepper):
         inputs = [off, n0, sh]
         if len(pat) == 3:
             x_split = ca.SX.sym("x_split")
-            w = Phi((xs[1] - x_split) / sig) if pat[2] == "erf" else float(pat[2])
-            terms += [gs[1] * N2, w * gs[1] * N2]
-            inputs.append(x_split)
+            w = [Phi((x - x_split) / sig) if pat[2] == "erf" else float(pat[2]) for x in xs]
+            terms += [gs[1] * N2, w[1] * gs[1] * N2, gs[0] * N1, w[0] * gs[0] * N1]
+            # the local error estimate (collocation.local_error): the rates at the step's
+            # start, at l̃_CE = z0 and q·f_isom = qf0 there
+            z0, qf0 = ca.SX.sym("z0"), ca.SX.sym("qf0")
+            f0, g0, _ = rates_iso(off + k * z0 * lopt - c)
+            rate = [qf0 * f0 - (f0 + g0) * n0, alpha[0] - beta[0] * N1, alpha[1] - beta[1] * N2]
+            err = collocation.local_error(rate, f0 + g0, dt)
+            terms += [ca.fabs(err * xs[1]), ca.fabs(err)]
+            inputs += [x_split, z0, qf0]
         return inputs, N2, ca.vertcat(*[ca.sum1(ca.SX(t)) for t in terms])
 
     def _dp(self, theta: tuple[str, ...]) -> ca.DM:
@@ -274,14 +285,15 @@ class LoopStepper(RadauStepper):
                 S4, dS4 = S4 + s4, dS4 + ds4
         return (dxi * S4, None) if dqf is None else (dxi * S4, dxi * dS4)
 
-    def _points_post(self, n, sh, p):
+    def _points_post(self, n, sh, p, start=()):
         """(S, N2) of the plain step's post-step (MX): the points' sums (those of Eqn 10
-        at the two stages, then the fluxes' with every output or the end rate's over
-        several samples) and N2, the state's n after the step."""
+        at the two stages, then the fluxes' and the error estimate's with every output
+        (``start``: l̃_CE and q·f_isom at the step's start), or the end rate's over several
+        samples) and N2, the state's n after the step."""
         x_split = p[self.model.param_names.index("x_split")]
         N2, S = [], 0
         for a, b, K, fun in self._point_maps("post"):
-            extra = [x_split] if fun.n_in() > 3 else []
+            extra = [x_split, *start] if fun.n_in() > 3 else []
             n2, s = fun(*self._map_args(a, b, K, n), sh, *extra)
             N2.append(ca.reshape(n2, b - a, 1))
             S = S + s
@@ -371,7 +383,13 @@ class LoopStepper(RadauStepper):
             out = m.outputs_from_sums(q["gam1"], l_ce, q["lm"][1], S4[1], S4[3], S4[4], S4[5],
                                       moment=A1e + k * l_ce * A0e, flux_below=P["g2"] * A0e,
                                       n_edge=ca.fabs(n_last))
-            y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS])
+            # the step's integrals without the terms of the pre-step (the reservoir's
+            # detachments, γ, the bridges lost at the right): :meth:`step` adds them
+            ints = self._integrals_from_sums(dict(dt=q["dt"], int_res=0, int_gam=0, lost=0),
+                                             [S4[6], S4[4]], [S4[7], S4[5]])
+            # the local error estimate's sums (collocation.STEP_ERRORS)
+            errs = [S4[8] / S4[3], S4[9]]
+            y = ca.vertcat(*[out[name] for name in HuxleyModel.OUTPUTS], *ints, *errs)
         else:
             f_see = elements.see_force(q["lm"][1] - l_ce, P["F_max"], P["l_see_slack"],
                                        P["eps_see"])
@@ -606,26 +624,73 @@ class LoopStepper(RadauStepper):
         inner_s = ca.SX.sym("inner", self.n_input - len(collocation.U_NAMES))
         inner_m = ca.MX.sym("inner", inner_s.sparsity())
         shared = self._newton_parts[0]
-        S, N2 = self._points_post(nm, shared(Zm, Qm, p)[0], p)
+        start_m = ca.MX.sym("start", 2)
+        start = ca.vertsplit(start_m) if self.outputs == "all" else ()
+        S, N2 = self._points_post(nm, shared(Zm, Qm, p)[0], p, start)
         Zs, Qs, _ = self._syms
         Sv, n_last = ca.SX.sym("S", S.numel()), ca.SX.sym("n_last")
         _, scalars, y = self._post_scalars(Zs, self._unpack(Qs), Sv, n_last, inner_s)
         post = ca.Function("post_scalars", [Zs, Qs, Sv, n_last, inner_s, self.model.p],
                            [scalars, y])
         scal, yv = post(Zm, Qm, S, N2[-1], inner_m, p)
-        body = ca.Function("step_body", [Zm, nm, Qm, p, inner_m], [ca.vertcat(N2, scal), yv])
+        body = ca.Function("step_body", [Zm, nm, Qm, p, inner_m, start_m],
+                           [ca.vertcat(N2, scal), yv])
         newton = ca.Function("step_newton", [nm, Qm, p], [self._newton_mx(nm, Qm, p)])
         self.fused_instructions["radau"] = newton.n_instructions()
         # Newton, the post-step, and only where the final residual exceeds NEWTON_TOL, the
         # refinement (RadauStepper._adaptive) and the post-step again
         Z = newton(n, Q, p)
         inner = U[len(collocation.U_NAMES):]
-        outs = body(Z, n, Q, p, inner)
+        st = self._start_scalars(X, U, p)
+        outs = body(Z, n, Q, p, inner, st)
         nres = self.output_names.index("newton_res")
-        Xn, yn, taken = self._refine_branch("radau", body, outs, Z, [n, Q, p, inner], (0, 1, 2),
-                                            outs[1][nres] > collocation.NEWTON_TOL)
+        Xn, yn, taken = self._refine_branch("radau", body, outs, Z, [n, Q, p, inner, st],
+                                            (0, 1, 2), outs[1][nres] > collocation.NEWTON_TOL)
+        if self.outputs == "all":
+            yn = self._edge_terms(X, U, p, yn)
         return ca.Function("radau_step", [X, U, p], [Xn, ca.vertcat(yn, taken)],
                            ["X", "U", "p"], ["Xf", "y"])
+
+    def _start_scalars(self, X, U, p):
+        """[l̃_CE, q·f_isom] at the step's start (MX): the inputs of the local error
+        estimate's rates there (:meth:`RadauStepper._pre`)."""
+        xq, Uq = ca.SX.sym("xs", 6), ca.SX.sym("U", self.n_input)
+        pre = self._pre(ca.vertcat(ca.DM.zeros(self.N), xq), Uq)
+        fun = ca.Function("start_scalars", [xq, Uq, self.model.p],
+                          [ca.vertcat(pre["z"], pre["qf0"])])
+        return fun(X[self.N:], U, p)
+
+    def _edge_terms(self, X, U, p, y):
+        """The plain step's outputs ``y`` (every output, MX) with the pre-step's terms of
+        :data:`collocation.STEP_INTEGRALS`: the reservoir's detachments and γ's integral
+        (exact, :meth:`RadauStepper._pre`), the bridges that left the window at the right
+        (counted in J2 and in ``n_lost``, their largest n in ``n_edge``)."""
+        N, dxi = self.N, self.model.grid.dxi
+        n, xs = X[:N], X[N:]
+        m = self._pre_parts[0](xs[1], xs[2], p)
+        j = ca.DM(np.arange(N))
+        L0 = ca.dot(ca.if_else(j < -m, dxi, 0.0), n)
+        right = ca.if_else(j >= N - m, 1.0, 0.0) * n
+        lost, lost_max = dxi * ca.sum1(right), ca.mmax(ca.fabs(right))
+        # γ and the reservoir from RadauStepper._pre on the carried scalars (A0 with the
+        # bridges leaving at the left)
+        xq, Uq = ca.SX.sym("xs", 6), ca.SX.sym("U", self.n_input)
+        pre = self._pre(ca.vertcat(ca.DM.zeros(N), xq), Uq)
+        ys, L, ls, lm = (ca.SX.sym("y", y.numel()), ca.SX.sym("L0"), ca.SX.sym("lost"),
+                         ca.SX.sym("lost_max"))
+        pre_a = ca.substitute([pre["int_res"], pre["int_gam"]], [xq[3]], [xq[3] + L])
+        names = self.output_names
+        i1, i2, ig, il, ie = (names.index(v) for v in ("int_j1", "int_j2", "int_gamma",
+                                                        "n_lost", "n_edge"))
+        out = [ys[i] for i in range(y.numel())]
+        out[i1] = out[i1] + pre_a[0]
+        out[i2] = out[i2] + ls
+        out[ig] = pre_a[1]
+        out[il] = ls
+        out[ie] = ca.fmax(out[ie], lm)
+        patch = ca.Function("edge_terms", [ys, xq, Uq, self.model.p, L, ls, lm],
+                            [ca.vertcat(*out)])
+        return patch(y, xs, U, p, L0, lost, lost_max)
 
     def sens_state(self, X, S) -> np.ndarray:
         """[X; vec(Sᵀ)]: the sensitivities of each state one after the other (the layout

@@ -6,6 +6,10 @@ IDAS gets the model as it stands in docs/model.md: differential ``x = [n, γ]``,
 grid point, so stimulus edges — grid points — are never stepped over. The grid of material
 points is fixed for the trial and covers its whole CE excursion (BondGrid.covering): IDAS
 is the reference integrator, the moving window of the collocation is checked against it.
+
+Quadratures: the detachment fluxes J1, J2 (Eqn 11) and γ (Eqn 12), integrated by IDAS
+along the trajectory (without error control of their own: they follow the states' steps),
+so that the energetics take the integrals, not samples of the rates (:data:`QUADRATURES`).
 """
 from __future__ import annotations
 
@@ -14,8 +18,13 @@ import casadi as ca
 from .model import HuxleyModel
 
 
+#: the quadrature states of :func:`dae_dict`, integrals from the start: ∫J1, ∫J2 [−], ∫γ [s]
+QUADRATURES = ("j1", "j2", "gamma")
+
+
 def dae_dict(model: HuxleyModel) -> dict:
-    """The DAE of ``model`` in CasADi's integrator form, with ``p = [params; anchor]``."""
+    """The DAE of ``model`` in CasADi's integrator form, with ``p = [params; anchor]``
+    and the :data:`QUADRATURES` as ``quad``."""
     t = ca.SX.sym("t")
     u = ca.SX.sym("u", 7)
     stim, xb, tk, a = u[0], u[1], u[2], u[3:7]
@@ -23,9 +32,13 @@ def dae_dict(model: HuxleyModel) -> dict:
     l_mtc = a[0] + a[1] * tau + a[2] * tau ** 2 + a[3] * tau ** 3
     subs_from = ca.vertcat(model.stim, model.xb, model.l_mtc)
     subs_to = ca.vertcat(stim, xb, l_mtc)
-    ode, alg = ca.substitute([model.ode_expr, model.alg_expr], [subs_from], [subs_to])
+    out = model.output_expr
+    quad = ca.vertcat(*[out[name] for name in QUADRATURES])
+    ode, alg, quad = ca.substitute([model.ode_expr, model.alg_expr, quad], [subs_from],
+                                   [subs_to])
     return {"x": ca.vertcat(model.n, model.gamma), "z": model.z,
-            "p": ca.vertcat(model.p, model.c), "u": u, "t": t, "ode": ode, "alg": alg}
+            "p": ca.vertcat(model.p, model.c), "u": u, "t": t, "ode": ode, "alg": alg,
+            "quad": quad}
 
 
 DEFAULT_OPTIONS = {

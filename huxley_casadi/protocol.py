@@ -206,3 +206,152 @@ def cycle_mean(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> float:
     if tc[-1] < t1 - eps:
         tc, yc = np.append(tc, t1), np.append(yc, np.interp(t1, t, y))
     return float(np.sum(0.5 * (yc[1:] + yc[:-1]) * np.diff(tc)) / (t1 - t0))
+
+
+def smooth_ramp(t, start: float, distance: float, speed: float, rise: float) -> np.ndarray:
+    """Displacement [m] at ``t`` of a ramp of ``distance`` [m, signed] at ``speed`` [m/s,
+    > 0] beginning at ``start`` [s], whose velocity rises from 0 to ``speed`` (and falls back
+    to 0 at the end) along a raised cosine of duration ``rise`` [s].
+
+    The length is C² (the acceleration is continuous), so the interpolating spline of its
+    samples (:class:`~huxley_casadi.Trial`) follows it without overshoot, and a servomotor
+    with finite acceleration can follow it. The ramp lasts ``|distance|/speed + rise``.
+    """
+    if not (speed > 0 and rise > 0):
+        raise ValueError(f"ramp: speed {speed!r} m/s and rise {rise!r} s must be > 0")
+    t = np.asarray(t, dtype=float)
+    total = abs(distance) / speed + rise           # ramp duration [s]
+    flat = total - 2.0 * rise                      # time at full speed [s]
+    if flat < 0:
+        raise ValueError(f"ramp: distance {distance!r} m is shorter than the speed-up and "
+                         f"slow-down at {speed!r} m/s over {rise!r} s each")
+
+    def up(tau):        # ∫₀^τ (1 − cos(π s / rise)) / 2 ds
+        return 0.5 * tau - rise / (2.0 * np.pi) * np.sin(np.pi * tau / rise)
+
+    tau = np.clip(t - start, 0.0, total)
+    d = np.where(tau < rise, up(tau),
+                 np.where(tau <= rise + flat, 0.5 * rise + (tau - rise),
+                          0.5 * rise + flat + (0.5 * rise - up(np.maximum(total - tau, 0.0)))))
+    return np.sign(distance) * speed * d
+
+
+def ramp_trial(params: Parameters, name: str, kind: str, offset: float, distance: float,
+               speed: float, rate: float, *, delay: float = 0.15, hold: float = 0.05,
+               rise: float = 5e-3, fs: float = FS) -> Trial:
+    """An isovelocity ramp during a tetanus: rest (``REST_BEFORE``) at
+    ``l_MTC,opt + offset`` [m], a train at ``rate`` [Hz]; ``delay`` [s] after its first
+    pulse the length moves by ``distance`` [m] (< 0: shortening) at ``speed`` [m/s]
+    (:func:`smooth_ramp`), the train goes on ``hold`` [s] after the ramp, then
+    ``REST_AFTER`` of relaxation. ``meta``: offset, distance, speed, pulse_rate, n_pulses,
+    train_duration, movement_start."""
+    ramp = abs(distance) / speed + rise
+    train = delay + ramp + hold
+    t = _times(REST_BEFORE + train + REST_AFTER, fs)
+    t_m = REST_BEFORE + delay
+    l = params.l_mtc_opt + offset + smooth_ramp(t, t_m, distance, speed, rise)
+    n = int(round(train * rate))
+    pulses = _train(REST_BEFORE, n, rate, fs)
+    meta = dict(offset=offset, distance=distance, speed=speed, pulse_rate=rate, n_pulses=n,
+                train_duration=train, movement_start=t_m)
+    return Trial(t=t, l_mtc=l, pulse_times=pulses, name=name, kind=kind, meta=meta)
+
+
+# ---------------------------------------------------------------------------------------
+# a protocol as a CSV a rig can run (time, length, stimulus), and back
+# ---------------------------------------------------------------------------------------
+#: the columns of a protocol CSV
+PROTOCOL_COLUMNS = ("trial", "kind", "t", "dl_mtc", "stim")
+_META = "# meta "
+
+
+def write_protocol_csv(path, trials, l_mtc_opt: float, pulse_width: float | None = None) -> None:
+    """Write ``trials`` as one protocol CSV: a row per sample with the trial's name and
+    kind, ``t`` [s], ``dl_mtc = l_MTC − l_MTC,opt`` [m] and ``stim`` (1 while a pulse of
+    ``pulse_width`` [s], default docs/model.md §9's 4 ms, is on, else 0). Pulses must lie
+    on samples (their rising edges are the pulses, :func:`read_protocol_csv`); each
+    trial's conditions go on a ``# meta {json}`` comment line."""
+    import csv
+    import json
+    from pathlib import Path
+
+    pw = Parameters().pulse_width if pulse_width is None else float(pulse_width)
+    lines = ["# huxley_casadi protocol: t [s] from the trial's start; dl_mtc [m] = l_MTC - "
+             "l_MTC,opt; stim 1 while a stimulus pulse is on (rising edge = pulse)"]
+    rows = []
+    for tr in trials:
+        fs = 1.0 / float(np.median(np.diff(tr.t)))
+        k = np.round(np.asarray(tr.pulse_times) * fs)
+        if np.any(np.abs(np.asarray(tr.pulse_times) * fs - k) > 1e-6):
+            raise ValueError(f"trial {tr.name!r}: pulses off the sample grid cannot be "
+                             f"written as a stimulus channel")
+        gaps = np.diff(np.asarray(tr.pulse_times))
+        if gaps.size and gaps.min() < pw + 1.5 / fs:
+            raise ValueError(f"trial {tr.name!r}: pulses {gaps.min() * 1e3:.2f} ms apart merge "
+                             f"in a stimulus channel of {pw * 1e3:g}-ms pulses")
+        stim = tr.stim_at(tr.t, pw)
+        lines.append(_META + json.dumps(dict(trial=tr.name, kind=tr.kind, **tr.meta)))
+        rows += [(tr.name, tr.kind, f"{t:.6f}", f"{dl:.9e}", int(s))
+                 for t, dl, s in zip(tr.t, tr.l_mtc - l_mtc_opt, stim)]
+    path = Path(path)
+    with path.open("w", newline="") as fh:
+        fh.write("\n".join(lines) + "\n")
+        w = csv.writer(fh)
+        w.writerow(PROTOCOL_COLUMNS)
+        w.writerows(rows)
+
+
+def read_protocol_csv(path, l_mtc_opt: float) -> list[Trial]:
+    """The trials of a protocol CSV (:func:`write_protocol_csv`) for a bundle whose
+    l_MTC,opt is ``l_mtc_opt`` [m], in file order; pulses at the rising edges of ``stim``.
+    A malformed file raises ``ValueError`` naming the file, line and field."""
+    import csv
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the protocol ({e.strerror or e})") from None
+    meta: dict[str, dict] = {}
+    body = []
+    for i, ln in enumerate(text.splitlines(), 1):
+        if ln.startswith(_META):
+            try:
+                m = json.loads(ln[len(_META):])
+                meta[str(m.pop("trial"))] = m
+            except (ValueError, KeyError, AttributeError):
+                raise ValueError(f"{path}: line {i}: a '# meta' line that is not "
+                                 f"JSON with a 'trial'") from None
+        elif ln.strip() and not ln.lstrip().startswith("#"):
+            body.append((i, ln))
+    if not body:
+        raise ValueError(f"{path}: no header and rows (expected {', '.join(PROTOCOL_COLUMNS)})")
+    header = [h.strip() for h in next(csv.reader([body[0][1]]))]
+    missing = [c for c in PROTOCOL_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{path}: column(s) {', '.join(missing)} missing (expected "
+                         f"{', '.join(PROTOCOL_COLUMNS)})")
+    col = {c: header.index(c) for c in PROTOCOL_COLUMNS}
+    groups: dict[str, dict] = {}
+    for (i, _), row in zip(body[1:], csv.reader(ln for _, ln in body[1:])):
+        name = row[col["trial"]].strip()
+        g = groups.setdefault(name, dict(kind=row[col["kind"]].strip(), t=[], dl=[], stim=[]))
+        for key, c in (("t", "t"), ("dl", "dl_mtc"), ("stim", "stim")):
+            try:
+                g[key].append(float(row[col[c]]))
+            except (ValueError, IndexError):
+                raise ValueError(f"{path}: line {i}: trial {name!r}: field {c!r} is not a "
+                                 f"number") from None
+    out = []
+    for name, g in groups.items():
+        t, s = np.array(g["t"]), np.array(g["stim"]) >= 0.5
+        rising = s & ~np.concatenate([[False], s[:-1]])
+        m = {k: v for k, v in meta.get(name, {}).items() if k != "kind"}
+        try:
+            out.append(Trial(t=t, l_mtc=l_mtc_opt + np.array(g["dl"]), pulse_times=t[rising],
+                             name=name, kind=g["kind"], meta=m))
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+    return out

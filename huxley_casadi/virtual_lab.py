@@ -110,7 +110,11 @@ def measured_length(l_mtc: np.ndarray, l_mtc_opt: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FirstCycle:
-    """Time averages over the first cycle of a metabolic trial (docs/model.md §7)."""
+    """Time averages over the first cycle of a metabolic trial (docs/model.md §7), from the
+    sampled rates (trapezoidal). The shipped recording's c1/c2 factor and oxygen
+    consumptions are defined with these means; the energetics fits use the integrals the
+    integrator computes (``int_j1``, ``int_j2``, ``int_gamma``), which differ from these by
+    up to 0.5 % on the metabolic trials of the large-g2 animals (docs/numerics.md)."""
 
     j1: float       # J̄1 [1/s]
     j2: float       # J̄2 [1/s]
@@ -247,9 +251,11 @@ def select_trials(params: Parameters, k: int, patterns: Sequence[str] | None) ->
 REFINEMENTS = (1, 2, 4, 8)
 
 
-def _protocol_trial(P: Parameters, k: int, name: str, fs: float) -> Trial:
+def _protocol_trial(P: Parameters, k: int, name: str, fs: float) -> Trial | None:
+    """The protocol trial ``name`` on a grid of rate ``fs``; None for a trial that is not
+    in the protocol (one read from a protocol CSV: its samples are all there is)."""
     trs = protocol.protocol_trials(P, repeat=k not in ANIMALS_WITHOUT_REPEAT, fs=fs)
-    return next(tr for tr in trs if tr.name == name)
+    return next((tr for tr in trs if tr.name == name), None)
 
 
 def _subsample(result: SimulationResult, r: int, n: int) -> SimulationResult:
@@ -259,6 +265,13 @@ def _subsample(result: SimulationResult, r: int, n: int) -> SimulationResult:
         f.name: getattr(result, f.name)[..., ::r][..., :n] for f in dataclasses.fields(result)
         if isinstance(getattr(result, f.name), np.ndarray)
         and getattr(result, f.name).shape[-1:] == (m,)})
+
+
+#: the time steps of the truth simulations: one step per sample interval, no step control
+#: (docs/numerics.md, "Time-step control"). The shipped recording was generated so and
+#: regenerates bit for bit from its seed; controlled steps move its forces by up to
+#: 3e-4 F_max, below the force noise but enough to flip quantisation levels.
+UNCONTROLLED = {"collocation": dict(atol_force=None, rtol_flux=None)}
 
 
 def _simulate(params: Parameters, trial: Trial, k: int, method: str,
@@ -274,12 +287,14 @@ def _simulate(params: Parameters, trial: Trial, k: int, method: str,
     last = None
     for r in REFINEMENTS:
         tr = trial if r == 1 else _protocol_trial(params, k, trial.name, protocol.FS * r)
+        if tr is None:      # (a trial from a protocol CSV: no finer grid to try)
+            raise SimulationError(f"animal {k}: {last}")
         if r > 1 and not np.array_equal(tr.t[::r][:trial.t.size], trial.t):
             raise RuntimeError(f"trial {trial.name!r}: refined grid misses the samples")
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
-                res = simulate(params, tr, method=method)
+                res = simulate(params, tr, method=method, **UNCONTROLLED.get(method, {}))
             except SimulationError as e:
                 last = e
                 log(f"animal {k}: {e}; retrying on a finer time grid")
@@ -316,7 +331,7 @@ def calibrate(*, method: str = "collocation", progress: bool = True,
 def generate(out, *, seed: int = DEFAULT_SEED, animals: Iterable[int] = ANIMALS,
              trials: Sequence[str] | None = None, c12_factor: float | None = None,
              force: bool = False, method: str = "collocation", progress: bool = True,
-             stream=None) -> LabSummary:
+             stream=None, protocol_file=None) -> LabSummary:
     """Generate the virtual-lab recording ``out`` (HDF5) and return its :class:`LabSummary`.
 
     Parameters
@@ -329,6 +344,11 @@ def generate(out, *, seed: int = DEFAULT_SEED, animals: Iterable[int] = ANIMALS,
         reference trials (simulating those not generated anyway). Give the shipped file's
         factor to regenerate a subset of it identically.
     method : integrator of the truth simulations.
+    protocol_file : a protocol CSV (:func:`huxley_casadi.protocol.read_protocol_csv`, e.g.
+        the trials ``huxley-casadi design`` recommends): its trials are added to each
+        animal's selected ones, placed at the animal's l_MTC,opt, and measured the same
+        way (their random streams are keyed by their names like any trial's). A failed
+        solve of such a trial is not retried on a finer grid (it has no finer samples).
     """
     t_start = time.perf_counter()
     out = Path(out)
@@ -339,6 +359,18 @@ def generate(out, *, seed: int = DEFAULT_SEED, animals: Iterable[int] = ANIMALS,
         if k not in ANIMALS:
             raise DataError(f"animal {k}: the virtual animals are 1..9")
     plan = {k: select_trials(published(k), k, trials) for k in animals}
+    if protocol_file is not None:
+        for k in animals:
+            try:
+                extra = protocol.read_protocol_csv(protocol_file, published(k).l_mtc_opt)
+            except ValueError as e:
+                raise DataError(str(e)) from None
+            names = {tr.name for tr in plan[k]}
+            clash = [tr.name for tr in extra if tr.name in names]
+            if clash:
+                raise DataError(f"{protocol_file}: trial {clash[0]!r} is also a selected "
+                                f"protocol trial of animal {k}; rename it")
+            plan[k] = plan[k] + extra
     for k, trs in plan.items():
         # the file must pass the checker: an animal needs its force–length trials
         if not any(tr.kind == "force_length" for tr in trs):
@@ -443,6 +475,7 @@ def generate(out, *, seed: int = DEFAULT_SEED, animals: Iterable[int] = ANIMALS,
         power_range_high=POWER_RANGE[1], power_range_ok=not summary.out_of_range,
         animals_without_repeat=",".join(map(str, ANIMALS_WITHOUT_REPEAT)),
         trial_patterns=",".join(trials) if trials else "*",
+        protocol_file="" if protocol_file is None else str(protocol_file),
         run_time=summary.run_time,
         units=dict(sampling_rate="Hz", c12_target_power="W/kg", force_range="N",
                    length_range="m", power_noise="W/kg", power_range_low="W/kg",

@@ -8,7 +8,7 @@ diagonal is each animal's own fit. ::
 
     fits = load_fits("results/identification")         # animal → Parameters
     cv = crossval_matrix(trials_by_animal, fits, workers=2)
-    write(cv, "results/crossval")                      # CSV, JSON and heatmap
+    write(cv, "results/crossval")                      # CSV and JSON
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -145,44 +145,18 @@ def _row_task(index, job):
     return index, _row(*job)
 
 
-def heatmap(cv: CrossValidation, path) -> Path:
-    """The matrix as a heatmap figure (PNG/PDF by suffix)."""
-    import matplotlib        # (lazily: for the figure only, slow to import)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    n = len(cv.animals)
-    fig, ax = plt.subplots(figsize=(1.0 + 0.6 * n, 0.8 + 0.55 * n))
-    im = ax.imshow(cv.matrix, cmap="viridis")
-    ax.set_xticks(range(n), cv.animals)
-    ax.set_yticks(range(n), cv.animals)
-    ax.set_xlabel("dynamic parameters of animal")
-    ax.set_ylabel("data of animal")
-    ax.set_title(f"Cross-validation RMSE_rel [% F_max]\noff-diagonal {cv.mean:.1f} ± {cv.sd:.1f} %")
-    vmax = np.nanmax(cv.matrix) if np.isfinite(cv.matrix).any() else 1.0
-    for i in range(n):
-        for j in range(n):
-            v = cv.matrix[i, j]
-            ax.text(j, i, "–" if not np.isfinite(v) else f"{v:.1f}", ha="center", va="center",
-                    fontsize=8, color="white" if np.isfinite(v) and v < 0.6 * vmax else "black")
-    fig.colorbar(im, ax=ax, label="RMSE_rel [%]")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
-
-
-def write(cv: CrossValidation, out, options: dict | None = None) -> dict[str, Path]:
-    """``crossval.csv`` (the matrix, Table 4 layout), ``crossval.json``, ``crossval.png``."""
+def write(cv: CrossValidation, out, options: dict | None = None,
+          figure: Callable | None = None) -> dict[str, Path]:
+    """``crossval.csv`` (the matrix, Table 4 layout), ``crossval.json`` and, with
+    ``figure`` (``figure(cv.to_dict(), path)``, e.g. the report's
+    ``reporting.figures.figure_crossval``), the heatmap ``crossval.png``."""
     out = Path(out)
     rows = [[a] + list(cv.matrix[i]) for i, a in enumerate(cv.animals)]
     paths = {
         "csv": write_csv(out / "crossval.csv", ["data \\ parameters"] + cv.animals, rows),
         "json": write_json(out / "crossval.json",
                            {**cv.to_dict(), "provenance": provenance(options or {})}),
-        "figure": heatmap(cv, out / "crossval.png"),
     }
+    if figure is not None:
+        paths["figure"] = figure(cv.to_dict(), out / "crossval.png")
     return paths

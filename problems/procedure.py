@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 from huxley_casadi.estimation import Checkpoint, FitResult, fit
+from huxley_casadi.estimation.options import IPOPT_OPTIONS, TRF_MAX_NFEV
 from huxley_casadi.grid import DEFAULT_DXI
 from huxley_casadi.jit import compile_many
 from huxley_casadi.parameters import DYNAMIC, STATIC, Parameters
@@ -150,6 +151,30 @@ def compile_steps(settings: IdentifySettings | None = None, *, jobs: int | None 
         per_sample = stage2 + per_sample
     recipes += step_recipes(list(dict.fromkeys(map(tuple, per_sample))), DEFAULT_DXI)
     return compile_many(recipes, jobs=jobs, progress=progress)
+
+
+def planned_stages(settings: IdentifySettings | None = None) -> list[tuple[str, int, int]]:
+    """The fits :func:`identify_animal` runs at most with these settings, in order, as
+    ``(label, starts, max_iter)`` (the progress display's budget, huxley_casadi.progress):
+    stage 1 and stage 2 of every round (stage 1 alone in round 2 with the joint fit), then
+    the joint passes. The alternation may stop after fewer rounds. ``max_iter`` is the
+    settings' IPOPT limit, or the trust-region solver's evaluation limit."""
+    s = settings or IdentifySettings()
+    a = s.applied()
+    ipopt_iter = int(s.max_iter or IPOPT_OPTIONS["max_iter"])
+    out = []
+    for k in range(1, s.max_rounds + 1):
+        out.append((f"static, round {k}", s.static_starts if k == 1 else 1, ipopt_iter))
+        if k > 1 and a.joint:
+            break
+        out.append((f"dynamic, round {k}", s.starts if k == 1 else 1, ipopt_iter))
+    if a.joint:
+        if not a.joint_single_pass:
+            out.append(("joint", 1, ipopt_iter))
+        if a.joint_dxi is not None:
+            out.append((f"joint, grid {a.joint_dxi:g} h", 1,
+                        TRF_MAX_NFEV if a.refine_solver == "trf" else ipopt_iter))
+    return out
 
 
 def identify_animal(trials: Sequence[Trial], fibre_length_rest: float,

@@ -4,7 +4,9 @@ measured"). Prints two tables and writes them to results/grid_convergence.md.
 
 A. Spacing: the moving-window collocation at Δξ = 0.1, 0.05, 0.025 against Δξ = 0.0125
    (4× finer than the default 0.05), on a wide window so that extent does not interfere;
-   error = max |F − F_ref| / F_max over the trial; observed order from successive errors.
+   error = max |F − F_ref| / F_max over the trial; observed order from successive errors;
+   and the relative error of the trial's integrals of J1 and J2 (the energetics' inputs,
+   ``int_j1``, ``int_j2``: docs/model.md Eqn 11) at the default Δξ.
 B. Extent: windows [x_lo, x_hi] at the default Δξ against a very wide window.
 
 For every trial type of the protocol (docs/experiment.md), for virtual animals 1, 5 (smallest
@@ -45,13 +47,30 @@ def trial_set(p: hc.Parameters) -> list[hc.Trial]:
     return [trials[n] for n in names]
 
 
-def force(p, tr, dxi, extent):
+def simulate(p, tr, dxi, extent):
     sim = hc.Simulator(tr, dxi=dxi, x_lo=extent[0], x_hi=extent[1],
                        jit=(dxi == 0.05 and extent == DEFAULT_EXTENT))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # edge warnings are the point here
-        r = sim.run(p)
+        try:
+            return sim.run(p)
+        except hc.SimulationError as e:
+            # a window too narrow for the trial: its bridges leave with their force
+            if "right edge" not in str(e):
+                raise
+            return None
+
+
+def force(p, tr, dxi, extent):
+    r = simulate(p, tr, dxi, extent)
+    if r is None:
+        return np.full(tr.t.size, np.nan), np.inf
     return r.force, float(r.n_edge.max())
+
+
+def flux_errors(r, ref) -> tuple[float, float]:
+    """Relative errors of the trial's J1 and J2 integrals against the reference."""
+    return tuple(float(getattr(r, k)[-1] / getattr(ref, k)[-1] - 1) for k in ("int_j1", "int_j2"))
 
 
 def write_report(out: Path, rows_a, rows_b, elapsed: float, final: bool = False) -> None:
@@ -62,15 +81,19 @@ def write_report(out: Path, rows_a, rows_b, elapsed: float, final: bool = False)
              "Errors are max |F − F_ref| / F_max over the trial.", "",
              f"## A. Spacing (window {WIDE}, reference Δξ = {REF_SPACING})", "",
              "| animal | trial | " + " | ".join(f"Δξ={h}" for h in SPACINGS)
-             + " | order 0.1→0.05 | order 0.05→0.025 |",
-             "|---|---|" + "---|" * (len(SPACINGS) + 2)]
+             + " | order 0.1→0.05 | order 0.05→0.025 | ∫J1 at 0.05 | ∫J2 at 0.05 |",
+             "|---|---|" + "---|" * (len(SPACINGS) + 4)]
     for k, name, *vals in rows_a:
-        errs, order = vals[:len(SPACINGS)], vals[len(SPACINGS):]
+        n = len(SPACINGS)
+        errs, order, (e1, e2) = vals[:n], vals[n:2 * n - 1], vals[2 * n - 1:]
         lines.append(f"| {k} | {name} | " + " | ".join(f"{e:.2e}" for e in errs) + " | "
-                     + " | ".join(f"{o:.1f}" for o in order) + " |")
+                     + " | ".join(f"{o:.1f}" for o in order)
+                     + f" | {100 * e1:+.3f} % | {100 * e2:+.3f} % |")
     worst = max(r[2 + SPACINGS.index(0.05)] for r in rows_a)
+    wj = max(max(abs(r[-2]), abs(r[-1])) for r in rows_a)
     lines += ["", f"Worst error of the default Δξ = 0.05 against the 4× finer grid: "
-                  f"**{worst:.2e} F_max** (target ≤ 1e-3).", "",
+                  f"**{worst:.2e} F_max** (target ≤ 1e-3); of the J1, J2 integrals "
+                  f"**{100 * wj:.3f} %**.", "",
               f"## B. Extent (Δξ = 0.05, reference window {REF_EXTENT}); "
               "in brackets the largest attached fraction at the window edge", "",
               "| animal | trial | " + " | ".join(f"[{a}, {b}]" for a, b in EXTENTS) + " |",
@@ -100,11 +123,14 @@ def main(argv=None) -> int:
         p = hc.Parameters.virtual_animal(k)
         for tr in trial_set(p):
             t0 = time.perf_counter()
-            ref, _ = force(p, tr, REF_SPACING, WIDE)
-            errs = [np.max(np.abs(force(p, tr, h, WIDE)[0] - ref)) / p.F_max for h in SPACINGS]
+            ref_r = simulate(p, tr, REF_SPACING, WIDE)
+            ref = ref_r.force
+            runs = {h: simulate(p, tr, h, WIDE) for h in SPACINGS}
+            errs = [np.max(np.abs(runs[h].force - ref)) / p.F_max for h in SPACINGS]
+            fluxes = flux_errors(runs[0.05], ref_r)
             order = [np.log2(errs[i] / errs[i + 1]) if errs[i + 1] > 0 else np.inf
                      for i in range(len(errs) - 1)]
-            rows_a.append((k, tr.name, *errs, *order))
+            rows_a.append((k, tr.name, *errs, *order, *fluxes))
             ref_b, _ = force(p, tr, 0.05, REF_EXTENT)
             eb = []
             for ext in EXTENTS:
@@ -113,6 +139,7 @@ def main(argv=None) -> int:
             rows_b.append((k, tr.name, eb))
             print(f"animal {k} {tr.name:28s} spacing errors "
                   + " ".join(f"{e:.2e}" for e in errs)
+                  + f"  J1 {100 * fluxes[0]:+.3f} % J2 {100 * fluxes[1]:+.3f} %"
                   + "  extent errors " + " ".join(f"{e:.1e}" for e, _ in eb)
                   + f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
             write_report(args.out, rows_a, rows_b, time.perf_counter() - t_start)

@@ -26,6 +26,7 @@ from huxley_casadi import cli
 from huxley_casadi.cost import rmse_rel
 from huxley_casadi.errors import EXIT_SOLVER_FAILURE
 from huxley_casadi.csv_import import export_csv
+from huxley_casadi.estimation import fresh_simulator
 from huxley_casadi.io import Animal, load_animals, read_provenance, write_animals
 from huxley_casadi.parameters import DYNAMIC, STATIC
 
@@ -40,7 +41,7 @@ DYN = ("ff_100Hz", "sin_0.10mm_4Hz_con")
 IDENT = ["--starts", "1", "--static-starts", "1", "--max-rounds", "1", "--workers", "1",
          "--samples-per-step", "1"]
 SUBCOMMANDS = ("simulate", "check", "import", "plot", "lab", "identify", "crossval",
-               "energetics", "study", "export")
+               "energetics", "study", "export", "design")
 
 pytestmark = pytest.mark.skipif(not SHIPPED.exists(), reason="data/virtual_lab.h5 not generated")
 
@@ -67,7 +68,10 @@ def truth_as_identification(data: Path, k, like: dict | None = None) -> dict:
     P = hc.Parameters(**{n: float(t[n]) for n in hc.Parameters.NAMES})
     a = load_animals(data)[k]
     dyn = [tr for tr in a.trials if tr.kind in ("force_frequency", "sinusoid")]
-    r = rmse_rel([tr.t for tr in dyn], [hc.simulate(P, tr).force for tr in dyn],
+    # simulated as the fits and the cross-validation simulate (one step per sample
+    # interval: estimation.fresh_simulator), not with simulate()'s step control
+    r = rmse_rel([tr.t for tr in dyn],
+                 [fresh_simulator(tr, "collocation", P.pulse_width).run(P).force for tr in dyn],
                  [tr.force for tr in dyn], P.F_max)
     prov = dict(like["provenance"]) if like else {"options": {}}
     prov["options"] = {**prov.get("options", {}), "animal": str(k)}
@@ -105,7 +109,7 @@ def test_every_subcommand_is_registered_and_answers_help(capsys):
               "identify": ("[N]", "[s]", "default"), "crossval": ("%", "default"),
               "energetics": ("W/kg", "default"), "study": ("[J/kg]", "default", "Exit codes"),
               "export": ("[h]", "default"), "import": ("mm", "SI"), "plot": ("[mN]", "[s]"),
-              "check": ("FILE", "Exit code")}
+              "check": ("FILE", "Exit code"), "design": ("default", "Exit codes")}
     for name in SUBCOMMANDS:
         with pytest.raises(SystemExit) as e:
             cli.main([name, "--help"])
@@ -194,7 +198,7 @@ def test_simulate_writes_the_model_outputs(work, capsys):
     assert rc == 0 and "RMSE_rel vs measured" in out
     with open(csv_path) as f:
         header = next(csv.reader(f))
-    assert header[:3] == ["t", "force", "f_ce"] and "p_tot" in header
+    assert header[:3] == ["t [s]", "force [N]", "f_ce [N]"] and "p_tot [W/kg]" in header
     data = np.loadtxt(csv_path, delimiter=",", skiprows=1)
     tr = load_animals(work["data"])[1].trial("ff_100Hz")
     ref = hc.simulate(hc.Parameters.virtual_animal(1), tr)
@@ -285,7 +289,10 @@ def test_identify_writes_a_consistent_result_and_resumes(work, capsys):
     P = hc.Parameters.from_dict(d["parameters"])
     a = load_animals(work["data"])[1]
     dyn = [a.trial(n) for n in DYN]
-    r = rmse_rel([tr.t for tr in dyn], [hc.simulate(P, tr).force for tr in dyn],
+    # simulated as the fits and the cross-validation simulate (one step per sample
+    # interval: estimation.fresh_simulator), not with simulate()'s step control
+    r = rmse_rel([tr.t for tr in dyn],
+                 [fresh_simulator(tr, "collocation", P.pulse_width).run(P).force for tr in dyn],
                  [tr.force for tr in dyn], P.F_max)
     assert d["rmse_rel"] == pytest.approx(r, rel=1e-6)
     assert 0.9 * a.fibre_length_rest <= d["static"]["l_ce_opt"] <= 1.1 * a.fibre_length_rest
@@ -371,7 +378,7 @@ def test_study_bad_input_exits_1(work, capsys):
                       "--workers", "0"], capsys)
     assert rc == 1 and "--workers" in one_line(err)
     rc, _, err = run(["study", "--data", work["data"], "--out", work["dir"] / "s",
-                      "--quick", "--joint"], capsys)
+                      "--quick", "--max-rounds", "1", "--joint"], capsys)
     assert rc == 1 and "--joint with --max-rounds 1" in one_line(err)
 
 
@@ -469,7 +476,7 @@ def test_every_subcommand_follows_the_conventions():
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     reads_a_recording = {"simulate", "check", "plot", "identify", "crossval", "energetics",
-                         "study"}
+                         "study", "design"}
     for name, p in sub.choices.items():
         opts = {s: a for a in p._actions for s in a.option_strings}
         assert "--quiet" in opts, name

@@ -18,6 +18,7 @@ import huxley_casadi as hc
 from huxley_casadi import energetics as en
 from huxley_casadi.errors import UserError
 from huxley_casadi.simulation import SimulationResult
+from huxley_casadi.simulation.base import CUMULATIVE
 from huxley_casadi.problems import energetics as pe
 
 P = hc.Parameters.virtual_animal(1)
@@ -71,8 +72,11 @@ def lab():
 def _fake_result(trial, **signals):
     n = trial.t.size
     z = np.zeros(n)
+    # (the integrator's cumulative integrals stay None: a result built by hand has none,
+    # and its features come from the sampled signals)
     fields = {f.name: z for f in dataclasses.fields(SimulationResult)
-              if f.name not in ("trial", "method", "n_states", "wall_time", "stats")}
+              if f.name not in ("trial", "method", "n_states", "wall_time", "stats")
+              and f.name not in CUMULATIVE}
     fields.update(t=trial.t.copy(), **signals)
     return SimulationResult(trial=trial.name, method="analytic", n_states=0, wall_time=0.0,
                             **fields)
@@ -107,6 +111,26 @@ def test_cycle_features_analytic():
     res2 = _fake_result(trial, force=F0 - F1 * np.sin(w * t), j1=0 * t, j2=0 * t, gamma=0 * t)
     assert en.cycle_features(res2, trial).work == pytest.approx(-work, rel=1e-12)
     assert math.isnan(en.cycle_features(res2, trial).work_per_kg)   # no mass given
+
+
+def test_cycle_features_take_the_integrals():
+    """With the integrator's cumulative integrals in the result, J̄1, J̄2, γ̄ are their
+    differences over the cycle divided by T — not the trapezoidal means of the sampled
+    rates, which here (rates sampled at the wrong values on purpose) are far off. 3 Hz at
+    2 kHz: the cycle ends between samples, where the cumulative integral is interpolated
+    linearly: off by at most Δt² max |d rate/dt| / 8 (≈ 6e-7 here, 2e-6 of the means)."""
+    f = 3.0
+    t = np.arange(1400) / FS
+    w = 2 * np.pi * f
+    trial = hc.Trial(t=t, l_mtc=8e-3 + 0.25e-3 * np.cos(w * t), name="3Hz", meta={"frequency": f})
+    cum = dict(int_j1=3 * t + np.sin(w * t) / w, int_j2=t + np.sin(2 * w * t) / (2 * w),
+               int_gamma=0.1 * t + 0.05 * np.sin(w * t) / w)
+    res = _fake_result(trial, force=0 * t, j1=0 * t + 99, j2=0 * t - 7, gamma=0 * t + 5, **cum)
+    feat = en.cycle_features(res, trial)
+    # over [0, 1/3 s] the sine terms integrate to 0, up to the interpolation at t1
+    assert feat.j1 == pytest.approx(3.0, rel=1e-6)
+    assert feat.j2 == pytest.approx(1.0, rel=1e-5)
+    assert feat.gamma == pytest.approx(0.1, rel=1e-5)
 
 
 def test_cycle_features_period_between_samples():

@@ -136,7 +136,9 @@ def test_gradient_matches_central_differences(truth, dyn_trials):
 def test_small_fit_recovers_the_truth(near_truth_fit, truth):
     res, z_true = near_truth_fit
     best = res.starts[0]
-    assert best.status == "Solve_Succeeded" and best.success and not best.flagged
+    # IPOPT's own test or ours (the Gauss–Newton step below 0.1 standard errors)
+    assert best.status in ("Solve_Succeeded", options.CONVERGED_GN), best.status
+    assert best.success and not best.flagged
     assert res.rmse < 1e-4                         # noise-free data: the model fits exactly
     for n in hc.DYNAMIC:
         assert res.values[n] == pytest.approx(getattr(truth, n), rel=1e-3), n
@@ -366,7 +368,7 @@ def test_rounds_free_f_max_first_then_hold_it_and_stop_on_agreement(monkeypatch,
     assert r.rounds[2]["max_rel_change"] == pytest.approx(0.01)
     assert len(fake.calls) == 5 and r.params.F_max == pytest.approx(1.01 * T.F_max)
 
-    # one round only (the quick study), or switched off: F_max is never free
+    # one round only, or switched off: F_max is never free
     for kw in (dict(max_rounds=1), dict(max_rounds=2, free_F_max=False, joint=False)):
         fake = _FakeFit(static_answers=[{**geo, "F_max": T.F_max}] * 2,
                         dynamic_answers=[dyn_true] * 2)
@@ -567,6 +569,60 @@ def test_the_stall_test_stops_on_a_flat_cost_only():
     # without the test, a flat cost never stops
     it2 = callbacks._Iteration("stall_off", 2, lambda k, f: None, stall=None)
     assert all(it2.eval([None, 1.0])[0] == 0 for _ in range(10))
+
+
+def test_the_gauss_newton_step_in_standard_errors_of_a_linear_model():
+    """solvers.gn_step_se on y = θ x + noise (one parameter): at θ = θ̂ + k·se(θ̂), with
+    the textbook θ̂ = x·y / x·x and se = σ̂ / ‖x‖, σ̂² = ‖y − θ̂ x‖² / (m − 1), the step is
+    k standard errors (k / √(1 + k²/(m − 1)): σ is estimated from the residual at θ, which
+    the offset enlarges); a bound the step would cross holds the parameter (step 0)."""
+    from huxley_casadi.estimation.solvers import gn_step_se
+    rng = np.random.default_rng(5)
+    m = 400
+    x = rng.uniform(0.5, 2.0, m)
+    y = 3.0 * x + rng.normal(0.0, 0.1, m)
+    th = x @ y / (x @ x)
+    se = math.sqrt(float(np.sum((y - th * x) ** 2)) / (m - 1)) / np.linalg.norm(x)
+    space = est.ParameterSpace(("f1",), (0.1,), (10.0,), ("lin",), (1.0,))
+    for k in (0.05, 0.1, 2.0):
+        z = np.array([th + k * se])
+        e = est.Evaluation(z=z, ok=True, r=x * z[0] - y, J=x[:, None])
+        assert gn_step_se(e, z, space) == pytest.approx(k / math.sqrt(1 + k * k / (m - 1)),
+                                                        rel=1e-9), k
+        assert math.isnan(gn_step_se(e, z + 1e-9, space))        # not the iterate's
+    # at the upper bound the step down is allowed, at the lower one the step down is held
+    space_hi = est.ParameterSpace(("f1",), (0.1,), (th + 2 * se,), ("lin",), (1.0,))
+    z = np.array([th + 2 * se])
+    e = est.Evaluation(z=z, ok=True, r=x * z[0] - y, J=x[:, None])
+    assert gn_step_se(e, z, space_hi) == pytest.approx(2.0 / math.sqrt(1 + 4 / (m - 1)), rel=1e-9)
+    space_lo = est.ParameterSpace(("f1",), (th + 2 * se,), (10.0,), ("lin",), (1.0,))
+    assert gn_step_se(e, z, space_lo) == 0.0
+
+
+def test_a_start_at_its_optimum_stops_by_the_gauss_newton_step(monkeypatch, truth, dyn_trials):
+    """On noisy data (0.3 % F_max) IPOPT's tol is not met and the stall test alone stops a
+    start only after STALL_WINDOW iterations without progress; the Gauss–Newton test
+    stops it earlier, as converged, within 0.25 standard errors (the metric of the
+    estimate's covariance, σ²(JᵀJ)⁻¹, at the stall test's end point) of where the stall
+    test ends: Gauss–Newton converges linearly here, so the distance left is the last step
+    (≤ 0.1 standard errors) over 1 − its contraction (measured: 0.16 standard errors)."""
+    noisy = _measured(truth, dyn_trials, noise=NOISE, seed=11)
+    pb = dynamic_problem.prepare(noisy, truth, animal="test")
+    z0 = pb.space.to_z({n: getattr(truth, n) for n in hc.DYNAMIC}) + np.log(
+        [1.2, 0.8, 1.25, 0.85, 1.15, 1.2])
+    a = est.solve_start(pb, z0)
+    assert a.status == options.CONVERGED_GN and a.success and not a.flagged
+    assert "standard errors" in a.message
+    monkeypatch.setattr(options, "GN_STEP_SE", 0.0)                # the stall test alone
+    monkeypatch.setattr("huxley_casadi.estimation.solvers.GN_STEP_SE", 0.0)
+    b = est.solve_start(pb, z0)
+    assert b.status == "Stalled_Cost" and b.iterations > a.iterations
+    zb = pb.space.to_z(b.values)
+    e = est.Evaluator(pb)(zb)
+    d = e.J @ (pb.space.to_z(a.values) - zb)
+    sigma = np.linalg.norm(e.r) / math.sqrt(e.r.size - zb.size)
+    assert np.linalg.norm(d) / sigma < 0.25
+    assert a.cost == pytest.approx(b.cost, rel=1e-4)
 
 
 def test_a_stalled_start_is_accepted_flagged_and_says_why(monkeypatch, dyn_problem, near_truth_fit):

@@ -145,7 +145,7 @@ def test_a_resumed_fit_repeats_an_uninterrupted_one_bit_for_bit(tmp_path, data):
     start ran in this process, within 1e-6 where it did not (measured: 1.6e-7 in σ,
     3.2e-7 in the Fisher information, 5.7e-7 in the standard errors)."""
     pb = dataclasses.replace(dynamic_problem.prepare(data, P1, animal="test"),
-                             ipopt={"max_iter": 8, "tol": 1e-4})
+                             ipopt={"max_iter": 7, "tol": 1e-4})
     z_true = pb.space.to_z({n: getattr(P1, n) for n in hc.DYNAMIC})
     far = pb.space.to_z({n: getattr(_far(P1), n) for n in hc.DYNAMIC})
     starts = np.array([far, z_true + np.log([1.1, 0.9, 1.1, 0.9, 1.1, 1.1])])

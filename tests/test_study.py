@@ -11,6 +11,7 @@ identification (exit code 3, the report written all the same), the Dask path on 
 """
 from __future__ import annotations
 
+import base64
 import csv
 import io
 import json
@@ -92,10 +93,12 @@ def test_quick_data_is_written_once(tiny, tmp_path):
 def test_options_are_checked(tiny):
     with pytest.raises(UserError, match="--starts"):
         study.StudySettings(data=str(tiny), starts=0).resolved()
+    # the quick study: the default procedure with one start per fit (two rounds: the
+    # joint fit follows round 2's stage 1)
     o = study.StudySettings(data=str(tiny), quick=True).resolved()
-    assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 1)
+    assert (o.starts, o.static_starts, o.max_rounds) == (1, 1, 2)
     assert (o.samples_per_step, o.joint, o.joint_single_pass, o.refine_solver) == (
-        1, False, False, "ipopt")
+        2, True, True, "trf")
     # the full study's defaults: the procedure that passes the acceptance
     o = study.StudySettings(data=str(tiny)).resolved()
     assert (o.starts, o.static_starts, o.max_rounds) == (4, 1, 4)
@@ -111,9 +114,11 @@ def test_options_are_checked(tiny):
         1, False, False, "ipopt")
     with pytest.raises(UserError, match="--samples-per-step"):
         study.StudySettings(data=str(tiny), samples_per_step=0).resolved()
-    # the joint fit follows round 2's stage 1: not with one round (the quick study)
+    # the joint fit follows round 2's stage 1: not with one round
     with pytest.raises(UserError, match="--joint with --max-rounds 1"):
-        study.StudySettings(data=str(tiny), quick=True, joint=True).resolved()
+        study.StudySettings(data=str(tiny), quick=True, max_rounds=1, joint=True).resolved()
+    o = study.StudySettings(data=str(tiny), quick=True, max_rounds=1).resolved()
+    assert not o.joint and o.max_rounds == 1
     with pytest.raises(UserError, match="--joint-dxi -0.1"):
         study.StudySettings(data=str(tiny), joint=True, joint_dxi=-0.1).resolved()
     o = study.StudySettings(data=str(tiny), joint=True).resolved()
@@ -285,6 +290,9 @@ def test_study_runs_every_stage(done):
               "fig4_metabolic.png", "table4_crossval.png"):
         png = out / "figures" / f
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000, f
+    # the workers' progress reaches the study directory and ends in the finished state
+    for k in ("1", "2"):
+        assert json.loads((out / f"logs/animal_{k}.progress.json").read_text())["state"] == "done"
 
 
 def test_checks_are_the_data_and_the_model(done, tiny):
@@ -403,14 +411,24 @@ def test_report_tables_hold_the_result_files(done):
     assert [r[0] for r in rec[1:]] == ["1", "2"]
     for r in rec[1:]:
         assert all(abs(float(v)) < 1e-12 for v in r[1:11])
-        assert r[-1] == "yes"
-    # Table 4: the matrix of crossval.json; its diagonal is each animal's own RMSE_rel
+        assert r[-2:] == ["True", "recovered"]
+    # Table 4 in the article's layout (rows: parameter sets, columns: data), the transpose
+    # of crossval.json; its diagonal is each animal's own RMSE_rel; the last column is each
+    # parameter set's mean over the other animal's data
     cv = json.loads((out / "crossval" / "crossval.json").read_text())
     t4 = _csv(out / "tables" / "table4_crossval.csv")
-    m = np.array([[float(v) for v in r[1:]] for r in t4[1:]])
-    np.testing.assert_allclose(m, np.array(cv["matrix"]), rtol=1e-12)
+    assert t4[0] == ["parameters \\ data", "1", "2", "mean over the others' data"]
+    m = np.array([[float(v) for v in r[1:3]] for r in t4[1:]])
+    np.testing.assert_allclose(m, np.array(cv["matrix"]).T, rtol=1e-12)
+    assert [float(r[3]) for r in t4[1:]] == pytest.approx([m[0, 1], m[1, 0]], rel=1e-12)
     for i, k in enumerate((1, 2)):
         assert m[i, i] == pytest.approx(done["ident"][k]["rmse_rel"], rel=1e-6)
+    # the starts: the solver's status code in the CSV, in words in the report
+    st = _csv(out / "tables" / "starts.csv")
+    for row in st[1:]:
+        s = done["ident"][int(row[0])]["starts"][int(row[1])]
+        assert row[2] == s["status"] and row[3] == report.formatting.status_words(s["status"])
+        assert float(row[7]) == pytest.approx(s["rmse_rel"], rel=1e-12)
     # Table 5: the energetics results and the article's Table 5
     t5 = _csv(out / "tables" / "table5_energetics.csv")
     for row in t5[1:]:
@@ -426,18 +444,30 @@ def test_report_text(done):
     md = (done["out"] / "report.md").read_text()
     html = (done["out"] / "report.html").read_text()
     for s in ("Summary: this study against the article", "Table 2", "Table 3", "Table 4",
-              "Table 5", "Recovered against truth", "5.1 ± 1.6", "2.3 ± 0.8", "11.4 ± 2.8",
-              "20.3 ± 12.6", "Provenance",
+              "Table 5", "Recovered against truth", "5.1 ± 1.6 (Table 3)", "2.3 ± 0.8 (text)",
+              "11.4 ± 2.8 (text", "17.4 ± 12.8 (Table 5); the text says 20.3 (s.d. 12.6)",
+              "1.8 ± 1.7 (text), 7 animals", "1.2 ± 0.7 (text), 9 animals", "Provenance",
               # the procedure (one round: no joint fit)
               "1 static/dynamic rounds, the alternation alone, one collocation step per sample"):
         assert s in md, s
-    # every figure of the Markdown is in the HTML, every image file exists
+    # the first lines: what was fitted, how well, and the recovery of the truth
+    head = md.split("## Summary")[0]
+    assert head.index("Fitted: the model's static parameters") < head.index("How well:") \
+        < head.index("Every fit recovered the truth: both animals") < head.index("Data: ")
+    assert "- animal 1: recovered" in md and "- animal 2: recovered" in md
+    assert "within tolerance" not in md and "Stalled_Cost" not in md
+    # the figures in the article's order; the HTML embeds every one (no file beside it
+    # needed) and links the CSV files
     imgs = [ln.split("](")[1].rstrip(")") for ln in md.splitlines() if ln.startswith("![")]
-    assert len(imgs) == 5
-    for p in imgs:
-        assert (done["out"] / p).exists() and f'src="{p}"' in html
+    assert imgs == ["figures/fig2_force_length.png", "figures/table4_crossval.png",
+                    "figures/fig3_animal_1.png", "figures/fig3_animal_2.png",
+                    "figures/fig4_metabolic.png"]
+    embedded = [base64.b64decode(x.split('"')[0])
+                for x in html.split('<img src="data:image/png;base64,')[1:]]
+    assert embedded == [(done["out"] / p).read_bytes() for p in imgs]
+    assert 'href="tables/table5_energetics.csv"' in html and "<caption>" not in html
     n_tables = sum(ln.startswith("|---") for ln in md.splitlines())
-    assert html.startswith("<!DOCTYPE html>") and html.count("<table>") == n_tables >= 6
+    assert html.startswith("<!DOCTYPE html>") and html.count("<table>") == n_tables >= 7
 
 
 def test_rerun_resumes_without_redoing(done, tiny):
@@ -487,7 +517,17 @@ def test_quick_study(tiny, tmp_path):
     out = tmp_path / "q"
     out.mkdir()
     quick.write_quick_data(tiny, out / quick.QUICK_DATA, [2])
-    fake_identification(out / study_task.IDENT_DIR, out / quick.QUICK_DATA, (2,), max_rounds=1)
+    # a finished identification with the quick study's options (as identify records them)
+    ident = study.StudySettings(data=str(tiny), quick=True).resolved().identify_settings()
+    a = ident.applied()
+    fake_identification(out / study_task.IDENT_DIR, out / quick.QUICK_DATA, (2,),
+                        max_rounds=ident.max_rounds)
+    f = out / study_task.IDENT_DIR / "animal_2.json"
+    d = json.loads(f.read_text())
+    d["provenance"]["options"].update(samples_per_step=ident.samples_per_step, joint=a.joint,
+                                      joint_dxi=a.joint_dxi, refine_solver=a.refine_solver,
+                                      joint_single_pass=a.joint_single_pass)
+    f.write_text(json.dumps(d))
     rc = cli.main(["study", "--quick", "--data", str(tiny), "--out", str(out), "--animals", "2",
                    "--workers", "1", "--quiet"])
     assert rc == 0
@@ -518,7 +558,7 @@ def test_report_only_and_empty_directory(done, tmp_path, capsys):
         report.write_report(tmp_path)
 
 
-def test_blocks_render_to_markdown_and_html():
+def test_blocks_render_to_markdown_and_html(tmp_path):
     blocks = [report.H(1, "Title <x>"), report.P("a `code` and **bold** & more"),
               report.T(["a|b", "c"], [["1", "<2>"]], "cap"), report.F("figures/x.png", "fig"),
               report.L(["one", "two"])]
@@ -529,3 +569,11 @@ def test_blocks_render_to_markdown_and_html():
     assert "<h1>Title &lt;x&gt;</h1>" in html and "<code>code</code>" in html
     assert "<strong>bold</strong> &amp; more" in html and "<td>&lt;2&gt;</td>" in html
     assert '<img src="figures/x.png"' in html and "<li>two</li>" in html
+    # given the report's directory, a figure is embedded; links and italics render
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures" / "x.png").write_bytes(b"\x89PNG fake")
+    html = report.to_html(blocks + [report.P("see [t.csv](tables/t.csv) and *this*")], "t",
+                          base=tmp_path)
+    b64 = base64.b64encode(b"\x89PNG fake").decode()
+    assert f'src="data:image/png;base64,{b64}"' in html
+    assert '<a href="tables/t.csv">t.csv</a>' in html and "<em>this</em>" in html

@@ -1,6 +1,7 @@
 """The shipped virtual laboratory matches docs/experiment.md, and regenerates from its seed."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -253,11 +254,19 @@ def test_first_cycle_agrees_with_energetics():
 
     P = vl.published(2)
     tr = next(t for t in protocol.metabolic_trials(P) if t.name == "met_0.25mm_3Hz_ecc")
-    r = simulate(P, tr)
+    r = simulate(P, tr, **vl.UNCONTROLLED["collocation"])
     fc = vl.FirstCycle.of(r, tr)
-    ef = energetics.cycle_features(r, tr)
+    # the generator's means are the sampled ones: equal to the energetics' cycle features
+    # computed from the sampled rates (no integrals) ...
+    sampled = dataclasses.replace(r, int_j1=None, int_j2=None, int_gamma=None)
+    ef = energetics.cycle_features(sampled, tr)
     assert (fc.j1, fc.j2, fc.gamma) == pytest.approx((ef.j1, ef.j2, ef.gamma), rel=1e-12)
     assert fc.j1 > 0 and fc.j2 > 0 and 0 < fc.gamma < 1
+    # ... and close to the integrals the energetics fits use (animal 2: small g2, so the
+    # sampled J̄1 is within a fraction of a per cent of the integral)
+    exact = energetics.cycle_features(r, tr)
+    assert (fc.j1, fc.j2, fc.gamma) == pytest.approx((exact.j1, exact.j2, exact.gamma),
+                                                     rel=5e-3)
 
 
 

@@ -2,9 +2,10 @@
 error handling that turns exceptions into one line and an exit code.
 
 Conventions: the input recording is ``--data FILE``; the output is ``--out``/``-o``;
-``--quiet`` prints only errors and the final summary line; the parameters of a
-simulation come from ``--params FILE.json`` (an identification or energetics result, or
-a flat JSON of code names), ``--virtual K`` (virtual animal K of docs/experiment.md) or,
+``--quiet`` prints only errors and the final summary line (and no progress bars, which
+the long commands show on a terminal: :func:`huxley_casadi.progress.wanted`); the
+parameters of a simulation come from ``--params FILE.json`` (an identification or
+energetics result, or a flat JSON of code names), ``--virtual K`` (virtual animal K of docs/experiment.md) or,
 where there is a recording, ``--truth`` (the truth its provenance records for the
 animal); ``--method`` is the integrator (collocation or idas). Exit codes: see
 :mod:`huxley_casadi.errors`.

@@ -1,6 +1,7 @@
 """``huxley-casadi crossval``: the cross-validation matrix (the article's Table 4).
 
-A shell over :func:`huxley_casadi.workflows.cross_validate`.
+A shell over :func:`huxley_casadi.workflows.cross_validate`. On a terminal a bar shows
+the pairs and the elapsed time (:mod:`huxley_casadi.progress`); not with ``--quiet``.
 """
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .. import progress
 from ..workflows.crossval import cross_validate
 from .common import add_data, add_out, add_quiet
 
@@ -38,9 +40,10 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     out = Path(args.out or args.results)
-    cv = cross_validate(args.data, args.results, workers=args.workers, out=out,
-                        options=dict(data=str(args.data), results=str(args.results),
-                                     workers=args.workers))
+    with progress.console(progress.wanted(args.quiet)):
+        cv = cross_validate(args.data, args.results, workers=args.workers, out=out,
+                            options=dict(data=str(args.data), results=str(args.results),
+                                         workers=args.workers))
     if not args.quiet:
         w = max(len(a) for a in cv.animals)
         print("data \\ params " + " ".join(f"{a:>6}" for a in cv.animals))

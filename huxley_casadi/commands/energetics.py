@@ -6,12 +6,15 @@ files written to ``--out``): the parameters of the mechanics come from ``--param
 are the fields of :class:`~huxley_casadi.workflows.energetics.EnergeticsSettings`, with its
 defaults. ``--collect DIR`` instead gathers every ``energetics_*.json`` of DIR into the
 across-animal Table 5 and Fig. 4 (:func:`~huxley_casadi.workflows.collect_energetics`).
+On a terminal a bar counts the fit's steps (:mod:`huxley_casadi.progress`); not with
+``--quiet``.
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from .. import progress
 from ..errors import UserError
 from ..workflows.energetics import (EnergeticsSettings, collect_energetics, fit_energetics,
                                     summary)
@@ -74,8 +77,9 @@ def run(args) -> int:
         params = virtual_parameters(args.virtual).to_dict(known_only=True)
     settings = EnergeticsSettings(method=args.fit, noise_sd=args.noise_sd,
                                   figures=args.figures, sim_method=args.method)
-    res = fit_energetics(args.data, args.animal, params, settings, truth=args.truth,
-                         out=args.out, argv=getattr(args, "argv", None))
+    with progress.console(progress.wanted(args.quiet)):
+        res = fit_energetics(args.data, args.animal, params, settings, truth=args.truth,
+                             out=args.out, argv=getattr(args, "argv", None))
     if not args.quiet:
         print(summary(res.data))
         print(f"  written {Path(args.out) / ('energetics_%s.json' % res.animal)}")

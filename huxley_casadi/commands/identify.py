@@ -5,11 +5,17 @@ A shell over :func:`huxley_casadi.workflows.identify`: every option is a field o
 there. Writes ``DIR/animal_K.json``, ``DIR/animal_K_static.csv``,
 ``DIR/animal_K_dynamic.csv``, ``DIR/animal_K_starts.csv`` and keeps
 ``DIR/animal_K.checkpoint.json`` so that rerunning the same command resumes.
+
+Progress: on a terminal, bars (:mod:`huxley_casadi.progress`) of the stages, starts and
+iterations with the elapsed and the estimated remaining time, then the summary; otherwise
+(stderr redirected) the progress lines of :func:`~huxley_casadi.workflows.identify`.
+``--quiet``: neither.
 """
 from __future__ import annotations
 
 import argparse
 
+from .. import progress
 from ..estimation import Checkpoint
 from ..problems.settings import REFINE_SOLVERS, IdentifySettings
 from ..workflows.identify import identify
@@ -108,6 +114,7 @@ def run(args) -> int:
     out = output_directory(args.out)
     if not args.fresh:
         Checkpoint(out / f"animal_{args.animal}.checkpoint.json")   # a bad one, before work
-    identify(args.data, args.animal, settings, out=args.out, fresh=args.fresh,
-             progress=not args.quiet)
+    with progress.console(progress.wanted(args.quiet)):
+        identify(args.data, args.animal, settings, out=args.out, fresh=args.fresh,
+                 progress=not args.quiet)
     return 0

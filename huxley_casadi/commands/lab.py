@@ -5,6 +5,10 @@ from .. import virtual_lab as vl
 from ..errors import UserError
 from .common import add_quiet
 
+#: the protocol trial a recording of a protocol CSV's trials includes by default (the
+#: recording format needs a force-length trial)
+PROTOCOL_BASE_TRIAL = "fl_0.00mm"
+
 
 def _animals(s: str) -> list[int]:
     try:
@@ -32,7 +36,13 @@ def register(subparsers) -> None:
     p.add_argument("--animals", type=_animals, default=list(range(1, 10)),
                    help="virtual animals, e.g. '1-9' or '2,5' (default: 1-9)")
     p.add_argument("--trials", nargs="+", metavar="PATTERN",
-                   help="only trials whose names match these shell patterns (default: all)")
+                   help="only trials whose names match these shell patterns (default: all; "
+                        "with --protocol: fl_0.00mm, the one force-length trial a recording "
+                        "needs)")
+    p.add_argument("--protocol", metavar="CSV",
+                   help="also simulate the trials of this protocol CSV (columns trial, kind, "
+                        "t [s], dl_mtc [m] = l_MTC - l_MTC,opt, stim; as `huxley-casadi "
+                        "design` writes it), placed at each animal's l_MTC,opt")
     p.add_argument("--c12-factor", type=float, default=None,
                    help="common c1/c2 factor [-] (default: determined so that the nine animals' "
                         "mean concentric 0.25 mm, 2 Hz power is 20 W/kg)")
@@ -49,7 +59,11 @@ def run(args) -> int:
         print(f"c1/c2 factor: {factor!r}")
         print(f"mean noise-free {vl.REFERENCE_TRIAL} power at r_F = 0.7: {means:.3f} W/kg")
         return 0
-    summary = vl.generate(args.out, seed=args.seed, animals=args.animals, trials=args.trials,
-                          c12_factor=args.c12_factor, force=args.force, progress=not args.quiet)
+    trials = args.trials
+    if args.protocol is not None and trials is None:
+        trials = [PROTOCOL_BASE_TRIAL]
+    summary = vl.generate(args.out, seed=args.seed, animals=args.animals, trials=trials,
+                          c12_factor=args.c12_factor, force=args.force, progress=not args.quiet,
+                          protocol_file=args.protocol)
     print(summary)
     return 0

@@ -3,30 +3,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from ..cost import rmse_rel
 from ..errors import UserError
 from ..io import load_animals
 from ..simulation import simulate
+from ..simulation.result import FIELDS
 from ..workflows.energetics import truth_parameters
 from ..workflows.identify import find_animal
 from .common import (add_data, add_method, add_out, add_parameter_source, add_quiet,
                      animal_id, parameters_file, virtual_parameters)
-
-#: the output columns, in order (SI units; see the command's help)
-COLUMNS = ("t", "force", "f_ce", "f_pee", "l_ce", "gamma", "q", "j1", "j2", "p_cb", "p_act",
-           "p_tot", "residual")
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "simulate", help="simulate one trial and write its outputs as CSV",
         description="Simulate a trial of an HDF5 recording with given parameters "
-                    "(docs/model.md §6). Outputs on the trial's sample times, SI units: t [s], "
-                    "force [N] (F_SEE, the measured force), f_ce, f_pee [N], l_ce [m], gamma, "
-                    "q, j1, j2 [1/s], p_cb, p_act, p_tot [W/kg], residual [N]. Without "
-                    "--params, --virtual or --truth: virtual animal K for animal id K.")
+                    "(docs/model.md §6). The CSV has one row per sample of the trial and "
+                    "one column per output, SI units in the header ("
+                    + ", ".join(f"{k} [{u}]" for k, (u, _) in FIELDS.items())
+                    + "), values at 10 significant digits. Without --params, --virtual or "
+                    "--truth: virtual animal K for animal id K.")
     add_data(p, default="data/virtual_lab.h5")
     p.add_argument("--animal", required=True, type=animal_id, help="animal id in the file")
     p.add_argument("--trial", required=True, help="trial name")
@@ -61,9 +57,8 @@ def run(args) -> int:
                             "--virtual K or --truth") from None
     r = simulate(params, trial, args.method)
     if args.out:
-        data = np.column_stack([getattr(r, c) for c in COLUMNS])
         try:
-            np.savetxt(args.out, data, delimiter=",", header=",".join(COLUMNS), comments="")
+            r.to_csv(args.out)
         except OSError as e:
             raise UserError(f"--out {args.out}: cannot write ({e.strerror or e})") from None
     msg = (f"{trial.name}: {r.t.size} samples, {r.wall_time:.3f} s wall ({args.method}); "

@@ -5,6 +5,10 @@ A shell over :func:`huxley_casadi.workflows.run_study`: every option is a field 
 Identification of every animal (in separate processes or on a Dask scheduler, resumable),
 cross-validation, energetics, then ``DIR/report.md`` and ``DIR/report.html`` with figures
 and tables.
+
+Progress: on a terminal, bars (:mod:`huxley_casadi.progress`): the animals done, each
+running animal's stage, start and iteration, elapsed and estimated remaining time, above
+the study's lines; ``--quiet``: only the final summary.
 """
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ import dataclasses
 import io
 import sys
 
+from .. import progress
 from ..errors import EXIT_USER_ERROR, SolverFailure, UserError
 from ..problems.settings import REFINE_SOLVERS
 from ..workflows.quick import QUICK
@@ -127,7 +132,8 @@ def settings_from(args) -> StudySettings:
 
 def run(args) -> int:
     stream = io.StringIO() if args.quiet else sys.stderr
-    s = run_study(settings_from(args), stream=stream)
+    with progress.console(progress.wanted(args.quiet)):
+        s = run_study(settings_from(args), stream=stream)
     if s.report:
         print(f"report: {s.report['markdown']} and {s.report['html']}")
     if not s.errors:

@@ -176,6 +176,12 @@ def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
     return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
 
 
+def _integral(t: np.ndarray, cum: np.ndarray, t0: float, t1: float) -> float:
+    """∫_{t0}^{t1} y dt from the cumulative integral ``cum`` of y on the sample times
+    ``t`` (exact at samples; linear between them)."""
+    return float(np.interp(t1, t, cum) - np.interp(t0, t, cum))
+
+
 def cycle_features(result: SimulationResult, trial: Trial, period: float | None = None,
                    *, mass: float | None = None) -> CycleFeatures:
     """Time averages J̄1, J̄2, γ̄ and the net work over the first cycle (docs/model.md §7).
@@ -191,7 +197,12 @@ def cycle_features(result: SimulationResult, trial: Trial, period: float | None 
 
     Notes
     -----
-    Averages are trapezoidal over the samples, (1/T) ∫ y dt. The work is
+    The averages of J1, J2 and γ are the integrator's own integrals over the cycle,
+    (1/T) ∫ y dt from the result's cumulative ``int_j1``, ``int_j2``, ``int_gamma`` (the
+    collocation's quadrature over every step, IDAS's quadrature states): the flux the
+    integration used, not samples of it, which on x < 0 vary faster than the sampling
+    (docs/numerics.md, "Energetics"). A result without them (built by hand) is averaged
+    trapezoidally over the samples. The work is
     W = −Σ ½ (F_k + F_{k+1}) (l_{k+1} − l_k), the trapezoidal −∮ F_SEE dl_MTC, so that it is
     positive for work done by the muscle. After blebbistatin J̄1 = J̄2 = 0 by definition
     (docs/model.md §7), whatever the simulation's fluxes.
@@ -213,14 +224,19 @@ def cycle_features(result: SimulationResult, trial: Trial, period: float | None 
     _, L = _window(t, trial.l_mtc, t0, t1)
     work = -float(np.sum(0.5 * (F[1:] + F[:-1]) * np.diff(L)))
     bleb = bool(trial.blebbistatin)
-    j1 = 0.0 if bleb else mean(result.j1)
-    j2 = 0.0 if bleb else mean(result.j2)
+
+    def integral_mean(cum, y):
+        return mean(y) if cum is None else _integral(t, cum, t0, t1) / T
+
+    j1 = 0.0 if bleb else integral_mean(result.int_j1, result.j1)
+    j2 = 0.0 if bleb else integral_mean(result.int_j2, result.j2)
+    gamma = integral_mean(result.int_gamma, result.gamma)
     force_ms = None
     if trial.force is not None:
         # the summand of Eqn 14 over the cycle (cost.trial_mse: the same trapezoidal rule)
         tc, Fc = _window(t, result.force, t0, t1)
         force_ms = trial_mse(tc, Fc, _window(t, trial.force, t0, t1)[1])
-    return CycleFeatures(trial=trial.name, period=T, j1=j1, j2=j2, gamma=mean(result.gamma),
+    return CycleFeatures(trial=trial.name, period=T, j1=j1, j2=j2, gamma=gamma,
                          work=work, mech_power=work / T, blebbistatin=bleb, mass=mass,
                          force_ms=force_ms, meta=dict(trial.meta))
 

@@ -4,7 +4,8 @@ The simulations are compiled external functions evaluated numerically, so the ev
 is wrapped as ``casadi.Callback`` objects: the objective (whose Jacobian is a gradient
 callback) and a Gauss–Newton Hessian callback passed through the ``hess_lag`` option (the
 pattern of CasADi's ``sysid.py`` example); an iteration callback reports progress and
-stops a start whose cost has stalled.
+stops a start whose cost has stalled; it also tells the progress display
+(:func:`huxley_casadi.progress.current`) how many iterations the start has done.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from .. import progress as progress_display
 from . import options as solver_options
 from .evaluation import Evaluator
 
@@ -104,7 +106,8 @@ class _GaussNewton(_EvaluatorCallback):
 
 
 class _Iteration(ca.Callback):
-    """IPOPT's iteration callback: progress lines and the cost history."""
+    """IPOPT's iteration callback: progress lines, the progress display's iteration
+    count and the cost history."""
 
     def __init__(self, name, n: int, report: Callable[[int, float], None], ev: Evaluator | None = None,
                  stall: tuple[int, float, float] | None | str = "default"):
@@ -144,6 +147,7 @@ class _Iteration(ca.Callback):
             f = float(arg[1])
             self.history.append(f)
             self.report(self.k, f)
+            progress_display.current().iteration(self.k)
             self.k += 1
             self.stalled = self._stalled()
         return [1 if self.stalled or (self.ev is not None and self.ev.interrupted) else 0]

@@ -1,7 +1,9 @@
 """Many starts of one problem (:func:`run_starts`): in this process, in separate
 processes (``concurrent.futures`` with the ``spawn`` context) or through a Dask
 scheduler — never threads around IPOPT: MUMPS is not thread-safe. A :class:`Checkpoint`
-is written after every finished start and a rerun resumes from it.
+is written after every finished start and a rerun resumes from it. The progress display
+(:func:`huxley_casadi.progress.current`) hears of the fit, its starts and, from worker
+processes through their lanes, their iterations.
 """
 from __future__ import annotations
 
@@ -12,19 +14,24 @@ import time
 
 import numpy as np
 
+from .. import progress as progress_display
 from ..errors import UserError
 from ..processes import run_in_processes
 from ..simulation import SimulationError
 from .checkpoint import Checkpoint
 from .evaluation import sensitivities
+from .options import TRF_MAX_NFEV
 from .problem import LeastSquaresProblem, simulator
 from .solvers import StartResult, solve_start
 
 
-def _solve_task(problem: LeastSquaresProblem, z0, index: int, n_starts: int, progress: bool):
-    """Worker entry point (module level: picklable under 'spawn' and by Dask)."""
+def _solve_task(problem: LeastSquaresProblem, z0, index: int, n_starts: int, progress: bool,
+                lane=None):
+    """Worker entry point (module level: picklable under 'spawn' and by Dask); ``lane``:
+    where it reports its iterations (:meth:`huxley_casadi.progress.Reporter.lane`)."""
     try:
-        return solve_start(problem, z0, index, n_starts, progress=progress)
+        with progress_display.using(lane):
+            return solve_start(problem, z0, index, n_starts, progress=progress)
     except KeyboardInterrupt:
         return StartResult(index=index, start=problem.space.from_z(z0), values=problem.space.from_z(z0),
                            cost=math.nan, rmse=math.nan, status="Interrupted", success=False,
@@ -49,6 +56,14 @@ def warm_up(problem: LeastSquaresProblem) -> float:
     return time.perf_counter() - t0
 
 
+def max_iterations(problem: LeastSquaresProblem) -> int:
+    """The iteration budget of one start (for the progress display): IPOPT's ``max_iter``,
+    or TRF's evaluation limit."""
+    if problem.solver == "trf":
+        return TRF_MAX_NFEV
+    return int(problem.ipopt_options().get("max_iter", 0))
+
+
 def run_starts(problem: LeastSquaresProblem, starts, *, workers: int = 1,
                scheduler: str | None = None, checkpoint: Checkpoint | None = None,
                progress: bool = False, stream=None) -> list[StartResult]:
@@ -65,12 +80,15 @@ def run_starts(problem: LeastSquaresProblem, starts, *, workers: int = 1,
     ckpt = checkpoint or Checkpoint(None)
     done = ckpt.finished(problem, starts)
     out = stream or sys.stderr
+    display = progress_display.current()
+    display.stage(problem.label, n, max_iterations(problem), finished=len(done))
 
     def finish(res: StartResult):
         if res.interrupted:
             raise KeyboardInterrupt
         done[res.index] = res
         ckpt.record(problem, res)
+        display.start_done(res.index)
         if progress:
             state = "ok" if res.success else ("accepted (flagged)" if res.accepted else "FAILED")
             print(f"[{problem.label}] start {res.index + 1} of {n} finished: {res.status} ({state}), "
@@ -85,10 +103,11 @@ def run_starts(problem: LeastSquaresProblem, starts, *, workers: int = 1,
         _run_dask(problem, starts, todo, scheduler, progress, finish)
     elif todo and workers > 1 and len(todo) > 1:
         warm_up(problem)
-        run_in_processes(_solve_task, [(problem, starts[i], i, n, progress) for i in todo],
-                         workers, finish)
+        run_in_processes(_solve_task, [(problem, starts[i], i, n, progress, display.lane(i))
+                                       for i in todo], workers, finish)
     else:
         for i in todo:
+            display.start(i)
             finish(solve_start(problem, starts[i], i, n, progress=progress, stream=stream))
     return [done[i] for i in range(n)]
 
@@ -102,6 +121,9 @@ def _run_dask(problem, starts, todo, address, progress, finish):
         client = Client(address, timeout="30s")
     except (OSError, TimeoutError) as e:
         raise UserError(f"cannot connect to the Dask scheduler at {address!r}: {e}") from None
+    display = progress_display.current()
+    if progress or display.shows:
+        display.write_once(f"Dask dashboard: {client.dashboard_link}")
     try:
         futs = [client.submit(_solve_task, problem, starts[i], i, len(starts), progress,
                               pure=False, key=f"{problem.key}-start-{i}") for i in todo]

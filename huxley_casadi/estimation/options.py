@@ -1,4 +1,5 @@
-"""The solvers' options and statuses: IPOPT's defaults, the stall test, TRF's stop.
+"""The solvers' options and statuses: IPOPT's defaults, our convergence and stall tests,
+TRF's stop.
 
 They are part of what defines a fit (:attr:`~huxley_casadi.estimation.LeastSquaresProblem.key`
 digests them), hence their own module at the bottom of the subpackage.
@@ -7,9 +8,22 @@ from __future__ import annotations
 
 from typing import Any
 
+#: Our convergence test of an IPOPT start (in its iteration callback): the Gauss–Newton
+#: step from the iterate, δ = −(JᵀJ)⁻¹Jᵀr, is shorter than GN_STEP_SE standard errors of the
+#: estimate, ‖Jδ‖ ≤ GN_STEP_SE · σ with σ² = ‖r‖²/(m − p) — the distance to the optimum of
+#: the local linear model in the metric of the covariance σ²(JᵀJ)⁻¹ (docs/identification.md
+#: §2–3). Why: IPOPT's ``tol`` is not met on these costs (the simulated forces carry a
+#: discretisation ripple), and Gauss–Newton converges only linearly along the weakly
+#: determined directions of a least-squares problem whose residual is the noise, so a start
+#: at its optimum went on for 5–7 iterations until the stall test below stopped it, moving
+#: by less than 0.1 standard errors (virtual animal 1, quick study: 0.2, 0.06, 0.02, 0.005,
+#: 0.001 standard errors at iterations 7–11). Status :data:`CONVERGED_GN`, a success.
+GN_STEP_SE = 0.1
+CONVERGED_GN = "Converged_GN_Step"
+
 #: IPOPT statuses that count as converged, and those accepted but flagged
-SUCCESS = ("Solve_Succeeded", "Converged_Gradient", "Converged_Cost", "Converged_Step",
-           "Converged_Cost_Step")
+SUCCESS = ("Solve_Succeeded", CONVERGED_GN, "Converged_Gradient", "Converged_Cost",
+           "Converged_Step", "Converged_Cost_Step")
 ACCEPTABLE = ("Solved_To_Acceptable_Level", "Stalled_Cost")
 
 #: the problem's ``solver``: IPOPT (every fit) or scipy's trust-region-reflective least

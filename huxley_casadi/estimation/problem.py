@@ -129,7 +129,8 @@ class LeastSquaresProblem:
                                                                 key=lambda kv: kv[0]),
                              self.method, type(self.residual).__name__,
                              [options.STALL_WINDOW, options.STALL_RTOL, options.STALL_ATOL,
-                              "last <= before + tol"]]).encode())
+                              "last <= before + tol"],
+                             ["Gauss-Newton step in standard errors", options.GN_STEP_SE]]).encode())
         h.update(self.residual.digest().encode())
         h.update(f"model revision {MODEL_REVISION}".encode())
         if self.sens_groups:        # (only when set, so that existing checkpoints keep their keys)

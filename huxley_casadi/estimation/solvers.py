@@ -1,8 +1,9 @@
 """One start of a fit: IPOPT (:func:`solve_start`) or scipy's TRF from a starting point,
 and what it did (:class:`StartResult`).
 
-Every start's status is kept; only IPOPT's ``Solve_Succeeded`` (or one of TRF's own
-tests, :data:`~huxley_casadi.estimation.options.TRF_STATUS`) counts as converged;
+Every start's status is kept; only IPOPT's ``Solve_Succeeded``, our Gauss–Newton step
+test (``Converged_GN_Step``, :data:`~huxley_casadi.estimation.options.GN_STEP_SE`) or one
+of TRF's own tests (:data:`~huxley_casadi.estimation.options.TRF_STATUS`) counts as converged;
 ``Solved_To_Acceptable_Level`` and our ``Stalled_Cost`` are accepted but flagged. A failed
 simulation fails the start, never raises.
 """
@@ -21,7 +22,8 @@ from ..records import jsonable
 from ..simulation import SimulationError
 from .callbacks import _Iteration, build_nlp
 from .evaluation import Evaluation, Evaluator
-from .options import ACCEPTABLE, SUCCESS, TRF_FTOL, TRF_MAX_NFEV, TRF_STATUS
+from .options import (ACCEPTABLE, CONVERGED_GN, GN_STEP_SE, SUCCESS, TRF_FTOL, TRF_MAX_NFEV,
+                      TRF_STATUS)
 from .problem import LeastSquaresProblem
 
 
@@ -85,6 +87,60 @@ class _Printer:
                   file=self.stream or sys.stderr, flush=True)
 
 
+def gn_step_se(e: Evaluation | None, z, space) -> float:
+    """The length of the Gauss–Newton step from ``z`` in standard errors of the estimate,
+    ‖Jδ‖/σ with δ = −(JᵀJ)⁻¹Jᵀr and σ² = ‖r‖²/(m − p), from the evaluation ``e`` at ``z``
+    (:data:`~huxley_casadi.estimation.options.GN_STEP_SE`). A parameter within 1e-3 of its
+    range (in z) of a bound that the step would cross is held there. NaN when ``e`` is not
+    a successful evaluation at ``z`` or there are no more residuals than parameters."""
+    if e is None or not e.ok or e.J is None or z is None or not np.array_equal(e.z, z):
+        return math.nan
+    J, r = e.J, e.r
+    m, p = J.shape
+    if m <= p:
+        return math.nan
+    g = J.T @ r
+    lo, hi = space.z_lower, space.z_upper
+    near_lo, near_hi = z - lo <= 1e-3 * (hi - lo), hi - z <= 1e-3 * (hi - lo)
+    free = np.ones(p, dtype=bool)
+    step = np.zeros(p)
+    while True:             # (each pass holds at least one more parameter, or ends)
+        step[:] = 0.0
+        if free.any():
+            Jf = J[:, free]
+            step[free] = -np.linalg.lstsq(Jf.T @ Jf, g[free], rcond=None)[0]
+        out = (near_lo & (step < 0)) | (near_hi & (step > 0))
+        if not out.any():
+            break
+        free &= ~out
+    sigma2 = float(r @ r) / (m - p)
+    return math.sqrt(float(np.sum((J @ step) ** 2)) / sigma2) if sigma2 > 0 else 0.0
+
+
+class _Iterations(_Iteration):
+    """IPOPT's iteration callback (progress, cost history, stall test) with our
+    convergence test: the start stops when the Gauss–Newton step from the iterate is
+    shorter than :data:`~huxley_casadi.estimation.options.GN_STEP_SE` standard errors."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.converged, self.gn_step, self._z = False, math.nan, None
+
+    def eval(self, arg):
+        self._z = np.asarray(arg[0]).ravel()      # (the iterate x: nlpsol's first output)
+        return super().eval(arg)
+
+    def _stalled(self) -> bool:
+        try:
+            self.gn_step = gn_step_se(self.ev.last_full, self._z, self.ev.problem.space)
+        except (np.linalg.LinAlgError, ValueError):     # (no test: the stall test decides)
+            self.gn_step = math.nan
+        if self.gn_step <= GN_STEP_SE:
+            self.converged = True
+            return True
+        return super()._stalled()
+
+
 def _begin(problem: LeastSquaresProblem, z0, index: int, n_starts: int, progress: bool,
            stream) -> tuple[float, np.ndarray, Evaluator, _Printer]:
     """A start's beginning: its clock, ``z0`` clipped to the bounds, a new evaluator and
@@ -103,7 +159,7 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
         return _solve_trf(problem, z0, index, n_starts, progress=progress, stream=stream)
     t0, z0, ev, printer = _begin(problem, z0, index, n_starts, progress, stream)
     space = problem.space
-    it = _Iteration("ls_iteration", space.size, printer, ev)
+    it = _Iterations("ls_iteration", space.size, printer, ev)
     solver, keep = build_nlp(ev, iteration=it)
     interrupted = False
     message = ""
@@ -115,7 +171,11 @@ def solve_start(problem: LeastSquaresProblem, z0, index: int = 0, n_starts: int 
         st = solver.stats()
         status = str(st.get("return_status", "unknown"))
         iters = int(st.get("iter_count", it.k))
-        if it.stalled and status == "User_Requested_Stop":
+        if it.converged and status == "User_Requested_Stop":
+            status = CONVERGED_GN
+            message = (f"the Gauss–Newton step is {it.gn_step:.2g} standard errors of the "
+                       f"estimate (≤ {GN_STEP_SE:g})")
+        elif it.stalled and status == "User_Requested_Stop":
             status = "Stalled_Cost"
             message = (f"cost decreased by less than max({it.stall[1]:g} relative, "
                        f"{it.stall[2]:g}) over the last {it.stall[0]} iterations")

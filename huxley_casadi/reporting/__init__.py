@@ -4,6 +4,9 @@ One job per module:
 
 * :mod:`.results` — read a study directory (:func:`load_results`);
 * :mod:`.tables` — the article's Tables 2–5 beside this study's numbers;
+* :mod:`.article` — the article's summary numbers with their sources, and ours computed
+  the same way (cross-validation spread, repeat variation);
+* :mod:`.recovery` — on virtual data, the verdict "recovered" / "not recovered: …";
 * :mod:`.figures` — Fig. 2, the Table 4 heatmap and the shared Agg canvas;
 * :mod:`.document` — the report itself (:func:`write_report`: ``report.md``, ``report.html``);
 * :mod:`.markup` — report blocks rendered to Markdown and HTML;
@@ -18,7 +21,8 @@ never imports.
 from .document import build, write_report
 from .markup import Block, F, H, L, P, T, to_html, to_markdown
 from .results import Results, load_results
-from .tables import PUBLISHED, SHOW, SI_UNIT
+from .article import ARTICLE
+from .tables import SHOW, SI_UNIT
 
 __all__ = ["build", "write_report", "Block", "F", "H", "L", "P", "T", "to_html",
-           "to_markdown", "Results", "load_results", "PUBLISHED", "SHOW", "SI_UNIT"]
+           "to_markdown", "Results", "load_results", "ARTICLE", "SHOW", "SI_UNIT"]

@@ -3,15 +3,20 @@
 :func:`write_report` reads a study directory (:func:`.results.load_results`) and writes,
 next to ``report.md``:
 
-* ``figures/`` — Fig. 2 (force–length data and fit), Fig. 3 (force traces and metabolic
-  power, per animal), Fig. 4 (predicted against measured metabolic power), the Table 4
-  heatmap (cross-validation), as PNG;
+* ``figures/`` — Fig. 2 (force–length data and fit), the Table 4 heatmap
+  (cross-validation), Fig. 3 (force traces and metabolic power, per animal, drawn by the
+  energetics stage) and Fig. 4 (predicted against measured metabolic power), as PNG, in
+  the article's order (each animal's work loops stay in ``energetics/``);
 * ``tables/`` — the article's Tables 2 (static parameters), 3 (dynamic), 4 (cross-
-  validation) and 5 (energetics) as CSV in SI units (units in the headers).
+  validation) and 5 (energetics), the starts and the recovery as CSV in SI units (units in
+  the headers).
 
 The report is built (:func:`build`) as a list of blocks (:mod:`.markup`: heading, text,
 table, figure), one section after the other, rendered to Markdown and to one
-self-contained HTML page (inline style; the figures are the PNG files).
+self-contained HTML page (inline style, the figures embedded as base64 PNG, links to the
+CSV files). Its first lines say in words what was fitted, how well, and, on virtual data,
+whether each fit recovered the truth (:mod:`.recovery`); its comparisons with the article
+name the article's source of each number (:mod:`.article`).
 
 Every file is written atomically (a temporary file renamed over the old one,
 :func:`huxley_casadi.records.atomic_write_text`), so an interrupted report leaves the
@@ -30,10 +35,13 @@ from typing import Callable
 from ..problems.settings import IdentifySettings
 from ..records import atomic_write_text
 from . import tables as tb
+from ..parameters import Parameters
+from .article import ARTICLE, crossval_spread
 from .energetics_figures import figure4
 from .figures import figure2, figure_crossval
-from .formatting import animal_key, fmt, write_csv
+from .formatting import animal_key, fmt, mean_sd, pm, write_csv
 from .markup import Block, F, H, L, P, T, to_html, to_markdown
+from .recovery import TOL_DYNAMIC, TOL_RMSE_PP, TOL_STATIC, WEAK_SE
 from .results import Results, load_results
 
 TITLE = "Huxley MTC model: study report"
@@ -118,15 +126,69 @@ class _Report:
         """A table ``(headers, rows, csv rows)`` of :mod:`.tables`: its block, and its CSV
         file ``tables/csv_name`` (``csv_header``, by default the table's headers)."""
         h, rows, csv_rows = table
-        self.add(T(h, rows, caption))
-        self.tabs.append(write_csv(self.tab_dir / csv_name, h if csv_header is None else csv_header,
-                                   csv_rows))
+        path = write_csv(self.tab_dir / csv_name, h if csv_header is None else csv_header,
+                         csv_rows)
+        self.tabs.append(path)
+        self.add(T(h, rows, caption), P(f"CSV (SI units, full precision): {self.link(path)}"))
+
+    def link(self, p) -> str:
+        """A Markdown link to the file ``p`` of the study directory."""
+        return f"[{self.rel(p)}]({self.rel(p)})"
+
+
+def _cite(key: str) -> str:
+    """An article number of :data:`.article.ARTICLE` in running text: ``5.1 ± 1.6 %, Table 3``."""
+    return f"{ARTICLE[key].value()} %, {ARTICLE[key].source}"
+
+
+def _in_brief(r: Results) -> list[str]:
+    """The report's first lines, in plain words: what was fitted, how well, and (virtual
+    data) whether the fits recovered the truth."""
+    ids = [d for _, d in r.ordered(r.identification)]
+    ens = [e for _, e in r.ordered(r.energetics)]
+    n = len(ids)
+    if not n:
+        return ["No animal was identified in this study: there is nothing to report beyond "
+                "the failures below."]
+    lines = [f"Fitted: the model's static parameters (F_max, l_CE,opt, l_SEE,0, ε_PEE) of "
+             f"{n} animal{'s' if n > 1 else ''} to their isometric force–length trials, then "
+             f"its dynamic parameters (f1, g2, g3, τ_act, τ_deact, κ) to their sinusoid and "
+             f"force–frequency trials"
+             + (", then the energy costs c1–c3 to the metabolic trials." if ens else ".")]
+    how = (f"How well: the dynamic fits reproduce the measured force to RMSE_rel "
+           f"{pm(*mean_sd(d.get('rmse_rel') for d in ids))} % of F_max (mean ± s.d. over the "
+           f"animals, Eqn 14; the article: {_cite('dynamic_rmse')})")
+    if ens:
+        how += (f"; the metabolic power to {pm(*mean_sd(e.get('rmse_pct') for e in ens))} % "
+                f"of the measured value (the article: {_cite('met_rmse_pct')})")
+    lines.append(how + ".")
+    ver = tb.verdicts(r)
+    if ver:
+        floor = [v.rmse_truth for _, _, v in ver if v.rmse_truth is not None]
+        good = [a for a, _, v in ver if v.recovered]
+        bad = [f"animal {a}, {v.text()}" for a, _, v in ver if not v.recovered]
+        truth = (f"Virtual truth: the truth parameters fit the same trials to RMSE_rel "
+                 f"{pm(*mean_sd(floor))} % (the noise floor). ")
+        if not bad:
+            truth += (f"Every fit recovered the truth: "
+                      f"{'both animals' if len(good) == 2 else f'all {len(good)} animals' if len(good) > 2 else f'animal {good[0]}'} "
+                      f"within {TOL_RMSE_PP:g} percentage points of the noise floor, static "
+                      f"parameters within {100 * TOL_STATIC:g} %, dynamic within "
+                      f"{100 * TOL_DYNAMIC:g} % of the truth (or along a weak direction the "
+                      f"Fisher information names, see below).")
+            lines.append("**" + truth + "**")
+        else:
+            truth += (f"{len(good)} of {len(ver)} fits recovered the truth. "
+                      + "; ".join(bad)[0].upper() + "; ".join(bad)[1:] + ".")
+            lines.append("**" + truth + "**")
+    return lines
 
 
 def _intro(b: _Report) -> None:
     r, st = b.r, b.r.state
     prov = st.get("provenance") or {}
     b.add(H(1, TITLE))
+    b.add(*(P(line) for line in _in_brief(r)))
     b.add(P(f"Data: `{st.get('data', '?')}`"
             + (f" (the study ran on its subset `{st['work_data']}`)"
                if st.get("work_data") and st.get("work_data") != st.get("data") else "")
@@ -134,10 +196,10 @@ def _intro(b: _Report) -> None:
             f"{prov.get('package_version', '?')} (CasADi {prov.get('casadi_version', '?')})."))
     b.add(P(_mode_text(r)))
     if (st.get("options") or {}).get("quick"):
-        b.add(P("This is the **quick** study: it runs the whole pipeline on a subset of each "
-                "animal's trials with one start per fit. Its numbers show the pipeline "
-                "works; they are not the article's procedure (fewer trials constrain the "
-                "dynamic parameters less). Run without `--quick` for the full study."))
+        b.add(P("This is the **quick** study: the default procedure with one start per fit, "
+                "on a subset of each animal's trials. Fewer trials constrain the dynamic "
+                "parameters less than the whole recording (g2 the most, along the weak "
+                "directions the verdicts name). Run without `--quick` for the full study."))
     if r.virtual:
         dp = r.data_provenance
         b.add(P(f"Virtual data: generated by {dp.get('generator', '?')} "
@@ -155,7 +217,25 @@ def _intro(b: _Report) -> None:
         b.add(L(f"{'animal ' + str(e['animal']) + ': ' if e.get('animal') else ''}"
                 f"{e['stage']} ({e['kind']}): {e['message']}" for e in errs))
     b.add(H(2, "Summary: this study against the article"))
-    b.add(T(*tb.summary_table(r)))
+    b.add(T(*tb.summary_table(r), "Each number is computed as the article computes it; the "
+            "last column names where the article prints it (text or table: where the two "
+            "differ, the table, whose column holds the animals' values). The within-animal "
+            "repeat variation of the measured power is the yardstick of the metabolic RMSE: "
+            "a model that predicts repeated trials alike cannot fit them closer."))
+
+
+def _fig2_parameters(r: Results) -> tuple[dict, dict]:
+    """The final parameters of each animal with checks, and the truth's (virtual data)."""
+    params = {a: Parameters.from_dict(d["parameters"]) for a, d in r.identification.items()
+              if a in r.checks and d.get("parameters")}
+    truth = {}
+    for a, t in r.truth.items():
+        try:
+            truth[a] = Parameters(**{k: float(v) for k, v in t.items() if k in Parameters.NAMES
+                                     and v is not None})
+        except (TypeError, ValueError):
+            continue
+    return params, truth
 
 
 def _static(b: _Report) -> None:
@@ -163,27 +243,22 @@ def _static(b: _Report) -> None:
     r = b.r
     b.add(H(2, "Static parameters (the article's Table 2) and Fig. 2"))
     if r.identification:
-        b.table(tb.table2(r), "Static parameters per animal (docs/model.md §8 step 1); RMSE of "
-                "the passive and active window means in % of F_max.",
-                "table2_static.csv", tb.TABLE2_CSV_HEADER)
-    if r.checks:
-        b.figure(_atomic(b.fig_dir / "fig2_force_length.png", lambda p: figure2(r.checks, p)),
-                 "Fig. 2: force–length data (symbols) and the fitted model (lines) of every "
-                 "animal.")
-
-
-def _starts(r: Results) -> list[str]:
-    """Per animal, its dynamic starts: status, iterations and RMSE, and the wall time."""
-    out = []
-    for a, d in r.ordered(r.identification):
-        ss = d.get("starts") or []
-        nf = sum(bool(s.get("failed")) for s in ss)
-        parts = [f"animal {a}: {len(ss)} dynamic start(s), {nf} failed"]
-        parts += [f"{s.get('status')} ({s.get('iterations')} it, RMSE "
-                  f"{fmt(s.get('rmse_rel'))} %)" for s in ss]
-        parts.append(f"wall time {fmt((d.get('provenance') or {}).get('wall_time'), 3)} s")
-        out.append("; ".join(parts))
-    return out
+        b.table(tb.table2(r), "Static parameters per animal (docs/model.md §8 step 1). RMSE "
+                "of the passive and active window means in % of F_max: of the static fit "
+                "(stage 1, the article's measure), and of the final parameters after the "
+                "dynamic fit (those Fig. 2 draws). The article's Table 2 values are not in the "
+                "copy of the article this package holds (docs/model.md §10).", "table2_static.csv", tb.TABLE2_CSV_HEADER)
+    params, truth = _fig2_parameters(r)
+    checks = {a: c for a, c in r.checks.items() if a in params}
+    if checks:
+        b.figure(_atomic(b.fig_dir / "fig2_force_length.png",
+                         lambda p: figure2(checks, p, params, truth)),
+                 "Fig. 2: isometric force–length data (filled circles: active, at the end "
+                 "of the 100-Hz tetanus; open squares: passive, before the first pulse) and "
+                 "the model with each animal's final parameters (the last RMSE column of "
+                 "Table 2): its steady isometric force over a dense grid of lengths (solid), "
+                 "with the simulated window means at the recorded lengths (open circles)"
+                 + ("; dashed: the truth's model" if truth else "") + ".")
 
 
 def _dynamic(b: _Report) -> None:
@@ -194,7 +269,11 @@ def _dynamic(b: _Report) -> None:
         b.table(tb.table3(r), "Dynamic parameters per animal (docs/model.md §8 step 2) beside "
                 "the article's values; RMSE_rel of Eqn 14 over the sinusoid and "
                 "force–frequency trials.", "table3_dynamic.csv", tb.TABLE3_CSV_HEADER)
-        b.add(H(3, "Starts"), L(_starts(r)))
+        b.add(H(3, "Starts"))
+        b.table(tb.starts_table(r), "Each dynamic start: how its solver stopped (accepted "
+                "and flagged: stopped before the convergence test, the result is used), "
+                "iterations, RMSE_rel and wall time; the CSV keeps the solver's status code "
+                "and message.", "starts.csv", tb.STARTS_CSV_HEADER)
         weak = tb.weak_directions(r)
         b.add(H(3, "Identifiability (Fisher information at the optimum)"))
         b.add(P("Combinations of log-parameters whose standard error exceeds 0.1 (about "
@@ -206,11 +285,14 @@ def _dynamic(b: _Report) -> None:
     if r.virtual and r.identification:
         b.add(H(3, "Recovered against truth (virtual data)"))
         b.table(tb.recovery_table(r), f"Recovered / truth − 1 in %, with the relative "
-                f"standard error from the Fisher information in brackets; bold: outside "
-                f"{100 * tb.TOL_STATIC:.0f} % (static) or {100 * tb.TOL_DYNAMIC:.0f} % "
-                f"(dynamic). 'RMSE_rel truth': the truth parameters on the same trials (the "
-                f"noise floor; the fit should be within {tb.TOL_RMSE_PP} percentage points).",
+                f"standard error from the Fisher information in brackets. Acceptance: static "
+                f"within {100 * TOL_STATIC:g} %, dynamic within {100 * TOL_DYNAMIC:g} % "
+                f"(bold: outside; italic: outside, but along a weak direction of the Fisher "
+                f"information and within {WEAK_SE:g} standard errors, which the verdict "
+                f"names), and RMSE_rel within {TOL_RMSE_PP:g} percentage points of the "
+                f"truth parameters' on the same trials ('RMSE_rel truth', the noise floor).",
                 "recovery.csv", tb.RECOVERY_CSV_HEADER)
+        b.add(P("Verdicts:"), L(f"animal {a}: {v.text()}" for a, _, v in tb.verdicts(r)))
 
 
 def _crossval(b: _Report) -> None:
@@ -218,25 +300,32 @@ def _crossval(b: _Report) -> None:
     cv = b.r.crossval
     b.add(H(2, "Cross-validation (the article's Table 4)"))
     if not cv:
-        b.add(P("Not run: cross-validation needs at least two identified animals."))
+        b.add(P("Not run: cross-validation needs at least two identified animals."
+                if len(b.r.identification) < 2 else
+                "Not run: no cross-validation result (`crossval/crossval.json`) in this "
+                "study directory; rerun the study without --report-only to make it."))
         return
-    b.table(tb.table4(cv), "RMSE_rel [% of the target's F_max] of each animal's dynamic "
-            "trials (rows) simulated with each animal's dynamic parameters (columns), the "
-            "target's static parameters kept; the diagonal is the own fit.",
-            "table4_crossval.csv")
-    b.add(P(f"Off-diagonal mean {fmt(cv.get('off_diagonal_mean'))} % (s.d. "
-            f"{fmt(cv.get('off_diagonal_sd'))} %); article: "
-            f"{tb.PUBLISHED['crossval'][0]} % (s.d. {tb.PUBLISHED['crossval'][1]} %)."))
+    sp = crossval_spread(cv["matrix"])
+    b.table(tb.table4(cv), "RMSE_rel [% of the data animal's F_max] of each animal's dynamic "
+            "trials (columns) simulated with each animal's dynamic parameters (rows), the "
+            "data animal's static parameters kept; the diagonal is the own fit. Laid out as "
+            "the article's Table 4; the last column is each parameter set's mean over the "
+            "other animals' data.", "table4_crossval.csv")
+    b.add(P(f"Mean over the parameter sets of these per-set means: {pm(sp['mean'], sp['sd'])} % "
+            f"(mean ± s.d.); the article: {ARTICLE['crossval'].mean:g} % (s.d. "
+            f"{ARTICLE['crossval'].sd:g} %), computed the same way (on its Table 4 this "
+            f"gives 11.4 ± 2.8). For contrast, the s.d. over all off-diagonal entries is "
+            f"{fmt(sp['entries_sd'])} % here (5.24 % on the article's Table 4)."))
     if cv.get("failures"):
         b.add(L(cv["failures"]))
     if cv.get("warnings"):
         b.add(P("The simulations warned:"), L(cv["warnings"]))
     b.figure(_atomic(b.fig_dir / "table4_crossval.png", lambda p: figure_crossval(cv, p)),
-             "Table 4 as a heatmap.")
+             "Table 4 as a heatmap: rows the parameter sets, columns the data.")
 
 
 def _energetics(b: _Report) -> None:
-    """Table 5, the per-condition table, Fig. 4 and each animal's Fig. 3."""
+    """Table 5, the per-condition table, each animal's Fig. 3, then Fig. 4."""
     r = b.r
     b.add(H(2, "Energetics (the article's Table 5), Fig. 3 and Fig. 4"))
     if not r.energetics:
@@ -244,26 +333,35 @@ def _energetics(b: _Report) -> None:
                 "blebbistatin ones)."))
         return
     b.table(tb.table5(r), "c1, c2 [J kg⁻¹ per unit normalised flux], c3 [W kg⁻¹] ± standard "
-            "error (c ≥ 0; the unconstrained Moore–Penrose value in brackets where c2 sits "
-            "at 0); P_met RMSE over the pre-blebbistatin trials. The article's c1, c2 use "
-            "another normalisation: compare c2/c1 and c3.",
+            "error (c ≥ 0; the unconstrained value in brackets where c2 sits at 0); P_met "
+            "RMSE over the pre-blebbistatin trials (as the article's Table 5). The article's "
+            "c1, c2 use another normalisation: compare c2/c1 and c3.",
             "table5_energetics.csv", tb.TABLE5_CSV_HEADER)
     h, rows = tb.conditions_table(r)
     if rows:
         b.add(T(h, rows, "Per condition, across animals (mean ± s.d. of the within-animal "
                          "means); efficiency = net work / metabolic energy of the first "
                          "cycle."))
-    res = [e for _, e in r.ordered(r.energetics)]
-    b.figure(_atomic(b.fig_dir / "fig4_metabolic.png", lambda p: figure4(
-                 res, p, title="Fig. 4: predicted against measured metabolic power")),
-             "Fig. 4: predicted against measured mean metabolic power, a symbol per "
-             "condition, a colour per animal (open: after blebbistatin), the identity line, "
-             "per-animal RMSE.")
     for a in r.animals:
         dst = b.fig_dir / f"fig3_animal_{a}.png"
         if _copy(r.out / "energetics" / f"energetics_{a}_fig3.png", dst):
-            b.figure(dst, f"Fig. 3, animal {a}: length, measured and modelled force, and the "
-                          f"modelled metabolic power (cross-bridges dashed, activation solid).")
+            b.figure(dst, f"Fig. 3, animal {a}: per trial, the MTC length change "
+                          f"(Δl_MTC = l_MTC − l_MTC,opt), the measured and modelled force "
+                          f"with the stimulus pulses, and the modelled metabolic power: total, "
+                          f"cross-bridge cycling (Eqn 11) and (de)activation (Eqn 12). Each "
+                          f"panel gives the trial's RMSE_rel, the share E_act/E_met of the "
+                          f"modelled metabolic energy spent on (de)activation and, for "
+                          f"cycles, the mechanical efficiency (net work / metabolic energy).")
+    res = [e for _, e in r.ordered(r.energetics)]
+    b.figure(_atomic(b.fig_dir / "fig4_metabolic.png", lambda p: figure4(
+                 res, p, title="Fig. 4: predicted against measured metabolic power")),
+             "Fig. 4: predicted against measured mean metabolic power of each metabolic "
+             "trial; symbol: condition (after blebbistatin: a plus and a cross), "
+             "colour: animal, with each animal's P_met RMSE (% of measured, "
+             "pre-blebbistatin; Table 5) in its legend; large black symbols: the mean over "
+             "animals per condition of the within-animal means, error bars the s.d. across "
+             "animals of measured (horizontal) and predicted (vertical) power; the line is "
+             "the identity.")
 
 
 def _provenance(b: _Report) -> None:
@@ -291,7 +389,7 @@ def _provenance(b: _Report) -> None:
                  "`energetics/energetics_K.json` (and tables, Fig. 3, work loops), "
                  "`checks/checks_K.json`, `crossval/`; progress logs in `logs/`")
     items.append("tables of this report (CSV, SI units): "
-                 + ", ".join(f"`{b.rel(p)}`" for p in b.tabs))
+                 + ", ".join(b.link(p) for p in b.tabs))
     b.add(L(items))
 
 
@@ -317,6 +415,6 @@ def write_report(out) -> dict:
     tab_dir.mkdir(exist_ok=True)
     blocks, figs, tabs = build(r, fig_dir, tab_dir)
     md = atomic_write_text(r.out / "report.md", to_markdown(blocks))
-    page = atomic_write_text(r.out / "report.html", to_html(blocks, TITLE))
+    page = atomic_write_text(r.out / "report.html", to_html(blocks, TITLE, base=r.out))
     return dict(markdown=md, html=page, figures=[Path(p) for p in figs],
                 tables=[Path(p) for p in tabs], unreadable=list(r.unreadable))

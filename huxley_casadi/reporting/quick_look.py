@@ -53,15 +53,15 @@ def quick_look(trial: Trial, out, *, title: str | None = None, pulse_width: floa
         ax_w.legend(loc="best", fontsize=8)
     ax_f.set_ylabel("force [mN]")
     ax_l.plot(t, l_mm, lw=0.8, color="C2")
-    ax_l.set_ylabel("l_MTC [mm]")
+    ax_l.set_ylabel(r"$l_\mathrm{MTC}$ [mm]")
     xs, ys = _stimulus_steps(trial, pulse_width)
     ax_s.plot(xs, ys, lw=0.8, color="C3")
     ax_s.set_ylim(-0.1, 1.1)
-    ax_s.set_ylabel("stimulus [-]")
+    ax_s.set_ylabel("stimulus")
     ax_s.set_xlabel("time [s]")
     for ax in (ax_f, ax_l):
         ax.tick_params(labelbottom=False)
-    ax_w.set_xlabel("l_MTC [mm]")
+    ax_w.set_xlabel(r"$l_\mathrm{MTC}$ [mm]")
     ax_w.set_ylabel("force [mN]")
     ax_w.set_title("work loop", fontsize=10)
     bleb = ", blebbistatin" if trial.blebbistatin else ""

@@ -10,6 +10,25 @@ from ..parameters import Parameters
 from ..trial import Trial
 
 
+#: cumulative outputs of a run, after ``HuxleyModel.OUTPUTS`` (from the trial's start, on
+#: the integration grid): the integrals of J1 and J2 [−] (normalised detachments, Eqn 11)
+#: and of γ [s] (Eqn 12), the attached mass lost at the window's right edge [h] (the
+#: collocation's; 0 for IDAS), and the energies e_cb = c1 ∫J1 + c2 ∫J2 and e_act = c3 ∫γ
+#: [J kg⁻¹] (Eqns 11–12; 0 where the costs are unknown)
+CUMULATIVE = ("int_j1", "int_j2", "int_gamma", "n_lost", "e_cb", "e_act")
+
+
+def cumulative_rows(increments: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The :data:`CUMULATIVE` rows on the integration grid (a first column of zeros at its
+    start) from the per-interval integrals ``increments`` (rows int_j1, int_j2, int_gamma,
+    n_lost; one column per interval) and the parameter vector ``p``."""
+    names = Parameters.NAMES
+    c1, c2, c3 = (p[names.index(c)] for c in ("c1", "c2", "c3"))
+    inc = np.asarray(increments, dtype=float)
+    cum = np.concatenate([np.zeros((inc.shape[0], 1)), np.cumsum(inc, axis=1)], axis=1)
+    return np.vstack([cum, c1 * cum[0] + c2 * cum[1], c3 * cum[2]])
+
+
 class Backend:
     """One integration method of a trial (subclasses: the IDAS and collocation backends).
 

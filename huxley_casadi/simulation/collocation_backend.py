@@ -12,12 +12,12 @@ import casadi as ca
 import numpy as np
 
 from .. import elements
-from ..collocation import RadauStepper
+from ..collocation import _TAIL, STEP_INTEGRALS, RadauStepper
 from ..grid import BondGrid
 from ..model import HuxleyModel
 from ..parameters import Parameters
 from ..trial import Trial
-from .base import Backend
+from .base import Backend, cumulative_rows
 from .plan import MAX_DRIFT, MergePlan, force_rows
 from .result import RESIDUAL_TOL, SimulationError
 from .steps import (CHORD_ITERATIONS, NEWTON_ITERATIONS, _run_chunked, _sens_trajectory,
@@ -28,6 +28,21 @@ from .steps import (CHORD_ITERATIONS, NEWTON_ITERATIONS, _run_chunked, _sens_tra
 DIVERGED = 1e-5
 MAX_PASSES = 8
 MAX_SUBSTEPS = 512
+#: the tolerances of the time step that ``simulate`` applies by default (a ``Simulator``
+#: applies none unless given them; docs/numerics.md, "Time step"): a step whose local
+#: error estimate (collocation.local_error) of the CE force exceeds ATOL_FORCE [F_max], or
+#: of the attached mass exceeds RTOL_FLUX × the trial's mean detachment flux × the step
+#: (so that the estimates summed over a trial stay within RTOL_FLUX of its detachment
+#: integrals), is cut into (estimate / tolerance)^{1/3} steps (the estimate is O(dt³))
+ATOL_FORCE = 2e-4
+RTOL_FLUX = 0.2
+#: a step in which the material points move farther than this [h] is cut (2σ: the rate
+#: functions' smoothed kinks are crossed in more than one step). The local error estimate
+#: does not see the error of an unloaded CE sweeping its bridges past the kinks behind a
+#: slack SEE, which shows only once the SEE takes up force again (animal 5's force–length
+#: trial at −1 mm: 7.9e-5 F_max against 4× finer steps with 4σ, 3.7e-5 with 2σ); the
+#: multi-sample merge keeps its own bound (plan.MAX_DRIFT)
+STEP_DRIFT = 0.1
 
 
 def substep_grid(g: np.ndarray, substeps: np.ndarray) -> np.ndarray:
@@ -68,8 +83,10 @@ class CollocationBackend(Backend):
 
     def __init__(self, trial: Trial, pulse_width: float, *, dxi: float, x_lo: float,
                  x_hi: float, max_shift: int, newton: str, jit: bool, samples_per_step: int,
-                 layout: str):
+                 layout: str, atol_force: float | None = ATOL_FORCE,
+                 rtol_flux: float | None = RTOL_FLUX):
         super().__init__(trial, pulse_width, dxi, x_lo, x_hi)
+        self.atol_force, self.rtol_flux = atol_force, rtol_flux
         self.max_shift, self.newton, self.jit = max_shift, newton, jit
         self.samples_per_step, self.layout = samples_per_step, layout
         self._n_window = BondGrid(dxi, x_lo, x_hi).n_points
@@ -83,15 +100,17 @@ class CollocationBackend(Backend):
         self.plan = (MergePlan(self.trial, self.pulse_width, self.base_grid, self.base_index,
                                self.samples_per_step) if self.samples_per_step > 1 else None)
         self.settled = False
+        # the time step's accuracy control is applied at the first plain run only (_run)
+        self.controlled = False
         self.set_substeps(np.ones(self.base_grid.size - 1, dtype=int))
 
     def adaptive_state(self) -> tuple:
-        """What :meth:`reset` forgets (substeps, settled, plan), for
+        """What :meth:`reset` forgets (substeps, settled, plan, controlled), for
         :meth:`set_adaptive_state`; later runs do not change it."""
-        return (self.substeps, self.settled, _copy_plan(self.plan))
+        return (self.substeps, self.settled, _copy_plan(self.plan), self.controlled)
 
     def set_adaptive_state(self, state: tuple):
-        substeps, self.settled, plan = state
+        substeps, self.settled, plan, self.controlled = state
         self.plan = _copy_plan(plan)
         self.set_substeps(substeps)
 
@@ -127,11 +146,13 @@ class CollocationBackend(Backend):
         self.Ustep = Ustep
 
     def _refinement(self, z_end: np.ndarray, Y: np.ndarray, z0: float, stepper,
-                    params) -> np.ndarray | None:
+                    params, control: bool = False) -> np.ndarray | None:
         """New substeps where a step moved the material points farther than
         :data:`MAX_DRIFT` (the rates are not resolved), Newton did not converge or the
         window lagged; None when every step is fine. ``z_end``: l̃_CE at the end of every
-        step, ``Y`` the step outputs."""
+        step, ``Y`` the step outputs. With ``control``, also where the local error estimate
+        exceeds its tolerance (:meth:`_error_ratio`) or the points moved farther than
+        :data:`STEP_DRIFT`."""
         names = stepper.output_names
         z = np.concatenate([[z0], z_end])
         drift = np.abs(np.diff(z)) * params.s_opt / (2 * params.h)      # units of h
@@ -140,13 +161,16 @@ class CollocationBackend(Backend):
         # a diverged Newton (not one converging slowly at a kink) or a lagging window: the
         # step is too long for the motion
         failed = ~(nres <= DIVERGED) | ~(lag <= stepper.band)
-        bad = failed | (drift > MAX_DRIFT)
+        error = self._error_ratio(Y, names) if control else np.zeros(Y.shape[1])
+        bound = STEP_DRIFT if control else MAX_DRIFT
+        bad = failed | (drift > bound) | (error > 1)
         if not bad.any():
             return None
         if failed.any():   # after a failure the states are garbage: refine up to it only
             first = int(np.argmax(failed))
             bad[first + 40:] = False
-        factor = np.where(failed, 4, np.ceil(np.nan_to_num(drift / MAX_DRIFT, nan=4.0, posinf=4.0)))
+        factor = np.where(failed, 4, np.ceil(np.nan_to_num(
+            np.maximum(drift / bound, np.cbrt(error)), nan=4.0, posinf=4.0)))
         factor = np.where(bad, np.maximum(factor, 2), 1)
         base_of = np.repeat(np.arange(self.substeps.size), self.substeps)
         need = np.ones(self.substeps.size)
@@ -154,13 +178,58 @@ class CollocationBackend(Backend):
         new = np.minimum(self.substeps * need.astype(int), MAX_SUBSTEPS)
         return None if np.array_equal(new, self.substeps) else new
 
-    # -- plain runs ---------------------------------------------------------------------
-    def run(self, params: Parameters):
-        z0, g0 = self.initial_state(params)
-        return self._run(params, z0, g0, params.to_vector())
+    def _error_ratio(self, Y: np.ndarray, names) -> np.ndarray:
+        """Per step, the local error estimate over its tolerance (the larger of force and
+        attached mass, :data:`ATOL_FORCE`, :data:`RTOL_FLUX`); zeros for a stepper without
+        the estimate (the force-output steps) or without tolerances."""
+        ratio = np.zeros(Y.shape[1])
+        if "err_force" not in names:
+            return ratio
+        if self.atol_force is not None:
+            ratio = np.maximum(ratio, Y[names.index("err_force")] / self.atol_force)
+        if self.rtol_flux is not None:
+            dt = np.diff(self.grid)
+            flux = Y[names.index("int_j1")] + Y[names.index("int_j2")]
+            mean = np.sum(flux) / np.sum(dt)
+            if mean > 0:
+                ratio = np.maximum(ratio, Y[names.index("err_mass")] / (self.rtol_flux * mean * dt))
+        return np.nan_to_num(ratio, nan=0.0, posinf=0.0)
 
-    def _run(self, params, z0, g0, p):
-        """Fast stepper with adaptive substeps; the robust stepper if that fails."""
+    # -- plain runs ---------------------------------------------------------------------
+    @property
+    def tolerances(self) -> bool:
+        """Whether runs are held to a time-step tolerance (and fail where bridges leave
+        the window: ``result.check_edge``)."""
+        return self.atol_force is not None or self.rtol_flux is not None
+
+    def check_window(self, params: Parameters):
+        """Refuse a window whose left edge is not far enough below the kink at x = 0 for
+        the reservoir to be exact (f = 0 and g = g2 there: x_lo ≤ −8.5σ, RadauStepper._pre)
+        — bridges leaving it would carry the wrong rates — with a one-line ValueError."""
+        bound = -_TAIL * params.sigma
+        if self.x_lo > bound:
+            raise ValueError(f"trial {self.trial.name!r}: the bond-length window starts at "
+                             f"x_lo = {self.x_lo:g} h, above −8.5σ = {bound:.3g} h, where "
+                             f"bridges leave it into the reservoir; lower x_lo")
+
+    def run(self, params: Parameters):
+        self.check_window(params)
+        z0, g0 = self.initial_state(params)
+        control, self.controlled = self.tolerances and not self.controlled, True
+        return self._run(params, z0, g0, params.to_vector(), control)
+
+    def _run(self, params, z0, g0, p, control: bool = False):
+        """Fast stepper with adaptive substeps; the robust stepper if that fails.
+
+        ``control``: refine for the time step's accuracy too (:meth:`_refinement`). It is
+        applied at the first plain run of a backend (after :meth:`reset`) and the steps it
+        adds are kept, so that a simulator re-run at other parameter values computes on
+        the same steps (its numbers are a function of the parameters and of its first
+        run; a fit's starts reset their simulators). Every run reports the largest ratio
+        of its error estimate to the tolerance (``stats["time_error"]``). The nominal run
+        of the sensitivity passes (fitting) does not apply it: there only the force
+        counts, and the multi-sample merge needs steps of one sample (docs/numerics.md,
+        "Time step")."""
         stats: dict = {"newton": self.stepper.newton}
         X0 = self.stepper.initial_state(z0, g0, params)
         tiers = self._tiers()
@@ -176,7 +245,7 @@ class CollocationBackend(Backend):
                 jit = self.jit and stepper.newton == "unrolled"
                 Y, z_end = _run_chunked(lambda n: _trajectory(stepper, n, jit), X0, self.Ustep,
                                         p, self.model.N + 1)
-                new = (self._refinement(z_end, Y, z0, stepper, params)
+                new = (self._refinement(z_end, Y, z0, stepper, params, control)
                        if attempt < MAX_PASSES
                        else None)
                 if new is None:
@@ -188,6 +257,7 @@ class CollocationBackend(Backend):
                 stats["newton"] = stepper.newton
                 stats["iterations"] = (stepper.iterations, stepper.chord)
                 stats["newton_extra"] = int(np.sum(Y[names.index("newton_extra")]))
+                stats["time_error"] = float(np.max(self._error_ratio(Y, names), initial=0.0))
                 self.settled = stepper is tiers[0]
                 break
             stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
@@ -195,7 +265,9 @@ class CollocationBackend(Backend):
         stats["steps"] = int(self.grid.size - 1)
         y0 = np.asarray(self.model.output_function(
             np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[self.model.N + 2], p)).ravel()
-        Y = np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]])
+        inc = Y[[names.index(v) for v in STEP_INTEGRALS]]
+        Y = np.vstack([np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]]),
+                       cumulative_rows(inc, p)])
         return Y, stats
 
     # -- symbolic use -------------------------------------------------------------------
@@ -222,6 +294,7 @@ class CollocationBackend(Backend):
         does not suit these parameters (a step drifted too far or did not converge): in
         an optimisation the parameters change little between evaluations, so the
         sensitivity pass alone usually suffices."""
+        self.check_window(params)
         z0, g0 = self.initial_state(params)
         p = params.to_vector()
         plan = self.plan
@@ -288,6 +361,8 @@ class CollocationBackend(Backend):
         return force[self.sample_index], dforce[self.sample_index]
 
     def _nominal_for_sensitivities(self, params, z0, g0, p):
+        # (no accuracy control: see _run; a later plain run does not add it either)
+        self.controlled = True
         Y, stats = self._run(params, z0, g0, p)
         if self.plan is not None:
             self.plan.record(Y, self.substeps, params, p)

@@ -17,7 +17,7 @@ from ..idas import make_integrator
 from ..model import HuxleyModel
 from ..parameters import Parameters
 from ..trial import Trial
-from .base import Backend
+from .base import Backend, cumulative_rows
 from .result import SimulationError, first_line
 
 
@@ -114,6 +114,11 @@ class IdasBackend(Backend):
             raise SimulationError(f"trial {self.trial.name!r}: IDAS output: force balance "
                                   f"not solved: {first_line(e)}") from None
         Y = np.asarray(outf(xf, zf, lm, c, p))
+        # the quadratures (∫J1, ∫J2, ∫γ from the start, idas.QUADRATURES) as increments
+        # per interval, and no bridge lost (the fixed grid covers the excursion)
+        q = np.column_stack([np.zeros(3), np.asarray(res["qf"])])
+        inc = np.vstack([np.diff(q, axis=1), np.zeros((1, q.shape[1] - 1))])
+        Y = np.vstack([Y, cumulative_rows(inc, p)])
         st = self._idas.stats()
         stats = {k: st[k] for k in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters")
                  if k in st}

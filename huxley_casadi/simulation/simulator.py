@@ -13,9 +13,9 @@ from ..jit import compile_many, source_hash
 from ..parameters import DYNAMIC, Parameters
 from ..trial import Trial
 from .base import Backend
-from .collocation_backend import CollocationBackend
+from .collocation_backend import ATOL_FORCE, RTOL_FLUX, CollocationBackend
 from .idas_backend import IdasBackend
-from .result import SimulationResult, assemble, verify
+from .result import SimulationResult, assemble, check_edge, verify
 from .steps import (CHORD_ITERATIONS, DEFAULT_STEP_LAYOUT, NEWTON_ITERATIONS, STEP_LAYOUTS,
                     _sens_step, _stepper)
 
@@ -37,33 +37,82 @@ def _delegated(name: str, doc: str) -> property:
 class Simulator:
     """A trial's simulation, built once and re-run with any parameter values.
 
+    Building sets up the integration grid (the sample times and every stimulus edge) and
+    loads the compiled steps; :meth:`run` then simulates the trial with any
+    :class:`~huxley_casadi.parameters.Parameters` (docs/model.md §6) in milliseconds, and
+    :meth:`sensitivities` gives the force and its derivatives with respect to named
+    parameters (what the fits use). The integration itself is the ``backend``'s
+    (:class:`CollocationBackend` or :class:`IdasBackend`), chosen by ``method``.
+
     Parameters
     ----------
     trial : Trial
-    method : "collocation" or "idas"
-    dxi, x_lo, x_hi : bond-length grid spacing and extent (units of h); for
-        "collocation" the moving window, for "idas" the region kept covered by the fixed
-        grid over the trial's CE excursion (sized from ``params_for_grid``).
-    max_shift : collocation: largest re-anchoring per step, in cells.
-    newton : collocation: "unrolled" (fast, pruned; falls back to "rootfinder" for a run
-        whose Newton residual or window lag is out of bounds) or "rootfinder" (robust).
-    jit : collocation: compile the step with the C compiler (cached on disk, see jit.py).
-    samples_per_step : collocation sensitivities (fitting): a step may span up to this
-        many sampling intervals where the material points move little (at most
-        ``plan.MAX_DRIFT`` over the step) and no stimulus edge lies inside; the force at
-        the samples inside comes from the step's collocation polynomial. ``run`` (every
-        output, the force balance solved at every sample) always steps once per sample.
-        See docs/numerics.md, "Steps over several samples".
-    layout : collocation: the layout of the fast steps, plain and with sensitivities:
-        "loop" (``collocation_loop.LoopStepper``, the default
-        :data:`~huxley_casadi.simulation.steps.DEFAULT_STEP_LAYOUT`) or "unrolled"
-        (``collocation.RadauStepper``); the same numbers within rounding.
-    idas_options : extra options for CasADi's IDAS.
-    params_for_grid : IDAS only: the parameters whose CE excursion the fixed grid covers
-        (default: those of the first run).
+        The recording to simulate: sample times [s], MTC length [m], stimulus pulse
+        times [s]. Its measured force, if any, is not used.
+    method : str, default "collocation"
+        "collocation" (2-stage Radau IIA on a moving bond-length window, fast: what the
+        fits use) or "idas" (CasADi's IDAS on a fixed grid: the reference, a few hundred
+        times slower).
+    dxi : float, default :data:`~huxley_casadi.grid.DEFAULT_DXI` (0.05)
+        Spacing of the bond-length grid of material points [h] (Eqn 9).
+    x_lo, x_hi : float, default :data:`~huxley_casadi.grid.DEFAULT_X_LO` (−1.0),
+        :data:`~huxley_casadi.grid.DEFAULT_X_HI` (5.5)
+        Extent of the grid [h]: for "collocation" the moving window, for "idas" the region
+        kept covered by the fixed grid over the trial's CE excursion (sized from
+        ``params_for_grid``).
+    max_shift : int, default 63
+        Collocation: the largest re-anchoring of the window in one step [cells].
+    atol_force, rtol_flux : float or None, default None
+        Collocation: tolerances of the time step on its local error estimate, of the CE
+        force [F_max] and of the attached mass (relative to the trial's detachment
+        integrals, Eqn 11); a step above either is cut into shorter ones and the trial
+        re-run, at the simulator's first run. None (the default of a Simulator, built for
+        fits: their steps and numbers stay those of the robustness refinement alone): no
+        control. :func:`simulate` uses :data:`ATOL_FORCE` = 2e-4 and :data:`RTOL_FLUX` =
+        0.2, which meet 5e-5 F_max and 0.2 % of the J1, J2 integrals against 4×-finer
+        steps (docs/numerics.md, "Time step").
+    idas_options : dict, optional
+        Extra options for CasADi's IDAS (``method="idas"``).
+    pulse_width : float, optional
+        Width of a stimulus block [s] (docs/model.md §1); default ``Parameters().pulse_width``
+        (4 ms). Parameters run on this simulator must have the same.
+    params_for_grid : Parameters, optional
+        IDAS only: the parameters whose CE excursion the fixed grid covers (default: those
+        of the first run).
+    newton : str, default "unrolled"
+        Collocation: "unrolled" (fast, pruned; falls back to "rootfinder" for a run whose
+        Newton residual or window lag is out of bounds) or "rootfinder" (robust).
+    jit : bool, default True
+        Collocation: compile the steps with the C compiler (cached on disk, see
+        ``jit.py``); without a compiler they run in CasADi's virtual machine.
+    samples_per_step : int, default 1
+        Collocation sensitivities (fitting): a step may span up to this many sampling
+        intervals where the material points move little (at most ``plan.MAX_DRIFT`` over
+        the step) and no stimulus edge lies inside; the force at the samples inside comes
+        from the step's collocation polynomial. :meth:`run` (every output, the force
+        balance solved at every sample) always steps once per sample. See
+        docs/numerics.md, "Steps over several samples".
+    layout : str, default :data:`~huxley_casadi.simulation.steps.DEFAULT_STEP_LAYOUT`
+        Collocation: the layout of the fast steps, plain and with sensitivities: "loop"
+        (``collocation_loop.LoopStepper``) or "unrolled" (``collocation.RadauStepper``);
+        the same numbers within rounding.
 
-    The integration itself is the ``backend``'s (:class:`CollocationBackend` or
-    :class:`IdasBackend`), chosen by ``method``.
+    Attributes
+    ----------
+    build_time : float
+        Wall-clock time [s] spent building and preparing (compiling or loading steps).
+
+    Raises
+    ------
+    ValueError, TypeError
+        An unknown ``method`` or ``layout``, a ``trial`` that is not a Trial, a grid or
+        ``samples_per_step`` out of range (one line naming the option).
+
+    Examples
+    --------
+    >>> sim = hc.Simulator(trial)                 # doctest: +SKIP
+    >>> r = sim.run(hc.Parameters.virtual_animal(1))
+    >>> F, dF = sim.sensitivities(p, hc.DYNAMIC)  # force [N], d force / d θ
     """
 
     def __init__(self, trial: Trial, method: str = "collocation", *, dxi: float = DEFAULT_DXI,
@@ -71,7 +120,8 @@ class Simulator:
                  idas_options: dict | None = None, pulse_width: float | None = None,
                  params_for_grid: Parameters | None = None, newton: str = "unrolled",
                  jit: bool = True, samples_per_step: int = 1,
-                 layout: str = DEFAULT_STEP_LAYOUT):
+                 layout: str = DEFAULT_STEP_LAYOUT, atol_force: float | None = None,
+                 rtol_flux: float | None = None):
         if method not in METHODS:
             raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
         if not isinstance(trial, Trial):
@@ -98,7 +148,8 @@ class Simulator:
         if method == "collocation":
             self.backend = CollocationBackend(
                 trial, self.pulse_width, **grid, max_shift=self.max_shift, newton=newton,
-                jit=self.jit, samples_per_step=self.samples_per_step, layout=layout)
+                jit=self.jit, samples_per_step=self.samples_per_step, layout=layout,
+                atol_force=atol_force, rtol_flux=rtol_flux)
         else:
             self.backend = IdasBackend(trial, self.pulse_width, **grid,
                                        options=self.idas_options)
@@ -190,6 +241,8 @@ class Simulator:
         result = assemble(self.trial, self.method, Y[:, self.backend.sample_index],
                           self.n_states, wall, stats)
         verify(result, params)
+        if self.method == "collocation" and self.backend.tolerances:
+            check_edge(result)
         return result
 
     def symbolic_outputs(self, p: ca.MX, params: Parameters) -> ca.MX:
@@ -226,11 +279,56 @@ def _same(p: np.ndarray, q: np.ndarray) -> bool:
 def simulate(params: Parameters, trial: Trial, method: str = "collocation", **options) -> SimulationResult:
     """Simulate ``trial`` with ``params`` (docs/model.md §6) and return its outputs.
 
-    ``method`` is "collocation" (Radau IIA, moving window) or "idas"; ``options`` go to
-    :class:`Simulator` (``dxi``, ``x_lo``, ``x_hi``, ``max_shift``, ``idas_options``).
+    A one-off :class:`Simulator`; to run one trial with many parameter values, build the
+    Simulator once and call its ``run``.
+
+    Parameters
+    ----------
+    params : Parameters
+        The model's parameters, SI units (docs/model.md §9 code names). F_max must lie in
+        :data:`F_MAX_RANGE` [N]; c1, c2, c3 set the metabolic powers (an unknown one,
+        None, enters as 0).
+    trial : Trial
+        Sample times [s], MTC length [m] and stimulus pulse times [s] of the recording.
+    method : str, default "collocation"
+        "collocation" (2-stage Radau IIA on a moving bond-length window) or "idas"
+        (CasADi's IDAS, the reference; its fixed grid is sized for ``params``).
+    **options
+        Passed to :class:`Simulator`: ``dxi`` (0.05 h), ``x_lo`` (−1.0 h), ``x_hi``
+        (5.5 h), ``max_shift`` (63 cells), ``newton`` ("unrolled"), ``jit`` (True),
+        ``layout``, ``idas_options`` (defaults in parentheses), and the collocation's
+        time-step tolerances ``atol_force`` (2e-4 F_max) and ``rtol_flux`` (0.2; None:
+        no control), which a one-off simulation applies by default.
+
+    Returns
+    -------
+    SimulationResult
+        One value per sample of ``trial.t`` for each output: ``force`` [N] (F_SEE, what
+        the transducer measures), ``f_ce``, ``f_pee`` [N], ``l_ce`` [m], ``gamma``, ``q``
+        [1], ``j1``, ``j2`` [s⁻¹], ``p_cb``, ``p_act``, ``p_tot`` [W kg⁻¹], ``residual``
+        [N], and more; every field with its unit in ``help(SimulationResult)`` and
+        ``simulation.result.FIELDS``. ``.to_dataframe()``, ``.to_csv(path)``, ``.plot()``.
+
+    Raises
+    ------
+    SimulationError
+        The integrator or the force balance failed (the message names the trial, the time
+        and the residual).
+    ValueError, TypeError
+        Parameters or options that the simulation refuses (one line naming them).
+
+    Examples
+    --------
+    >>> r = hc.simulate(hc.Parameters.virtual_animal(1), trial)   # doctest: +SKIP
+    >>> r               # one line: trial, method, samples, duration, peak force
+    >>> df = r.to_dataframe()    # pandas, SI units; the units in df.attrs["units"]
+    >>> fig = r.plot(trial)      # CE length, force, γ and q, metabolic power
     """
     if not isinstance(params, Parameters):
         raise TypeError(f"params must be Parameters, got {type(params).__name__}")
+    if method == "collocation":
+        options.setdefault("atol_force", ATOL_FORCE)
+        options.setdefault("rtol_flux", RTOL_FLUX)
     sim = Simulator(trial, method, pulse_width=params.pulse_width, params_for_grid=params
                     if method == "idas" else None, **options)
     return sim.run(params)

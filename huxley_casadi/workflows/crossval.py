@@ -4,16 +4,20 @@ Every animal's sinusoid and force–frequency trials are simulated with every an
 dynamic parameters (and the target's own static ones); the RMSE_rel matrix [% of the
 target's F_max] is :mod:`huxley_casadi.problems.crossval`'s. Given an output directory,
 ``crossval.csv``, ``crossval.json`` and the heatmap ``crossval.png`` are written there.
+The progress display (:mod:`huxley_casadi.progress`) counts the pairs (data of one
+animal, parameters of another) when the matrix is done, with the elapsed time meanwhile.
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Mapping
 
+from .. import progress
 from ..errors import UserError
 from ..io import load_animals
 from ..parameters import Parameters
 from ..problems import crossval
+from ..reporting.figures import figure_crossval
 from .results import IdentificationResult
 
 
@@ -44,7 +48,11 @@ def cross_validate(data, fits, *, workers: int = 2, out=None,
     params = _fits(fits)
     animals = load_animals(data)
     trials = {str(k): a.trials for k, a in animals.items()}
-    cv = crossval.crossval_matrix(trials, params, workers=workers)
+    n = len([k for k in params if k in trials])
+    with progress.current().counter("cross-validation pairs", n * n) as pairs:
+        cv = crossval.crossval_matrix(trials, params, workers=workers)
+        pairs.advance(n * n)
     if out is not None:
-        crossval.write(cv, out, dict(options or dict(data=str(data), workers=workers)))
+        crossval.write(cv, out, dict(options or dict(data=str(data), workers=workers)),
+                       figure=figure_crossval)
     return cv

@@ -16,6 +16,10 @@ output directory, writes there:
 
 :func:`collect_energetics` gathers a directory's ``energetics_*.json`` into the
 across-animal Table 5 and Fig. 4.
+
+The progress display (:mod:`huxley_casadi.progress`) counts :func:`fit_energetics`'s steps
+(the first cycles and the fit; with figures, Fig. 3 and then Fig. 4 with the work loops;
+the files), naming the one running.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import progress
 from .._version import __version__
 from ..errors import UserError
 from ..io import load_animals, read_provenance
@@ -122,12 +127,24 @@ def fit_energetics(data, animal, params=None, settings: EnergeticsSettings | Non
         raise UserError("give the parameters: --params animal_K.json or --truth")
     a = find_animal(load_animals(data), animal, data)
     P = truth_parameters(data, a.id) if truth else parameters_of(params, a.id)
+    drawn = s.figures and out is not None
+    with progress.current().counter(f"energetics, animal {a.id}", 4 if drawn else 2) as steps:
+        return _fit(data, a, P, s, params, truth, out, argv, t_start, drawn, steps)
+
+
+def _fit(data, a, P: Parameters, s: EnergeticsSettings, params, truth: bool, out, argv,
+         t_start: float, drawn: bool, steps) -> EnergeticsResult:
+    """:func:`fit_energetics` of animal ``a`` with the parameters ``P``, counting its
+    ``steps`` (a :class:`~huxley_casadi.progress.Counter`)."""
+    n_met = sum(tr.kind == "metabolic" for tr in a.trials)
+    steps.advance(0, f"first cycles of {n_met} metabolic trials, fit of c1, c2, c3")
     try:
         prob = problem.prepare(P, a.trials, animal=a.id, method=s.method, noise_sd=s.noise_sd,
                                sim_method=s.sim_method, mass=a.mass)
         res = prob.solve()
     except UserError as e:
         raise UserError(f"{data}: {e}") from None
+    steps.advance(1, "Fig. 3 (simulates four trials)" if drawn else "the files")
     res["reference"] = reference_costs(data, a.id)
     res["parameters_source"] = "truth" if truth else _source_name(params)
     res["provenance"].update(
@@ -140,19 +157,22 @@ def fit_energetics(data, animal, params=None, settings: EnergeticsSettings | Non
     outdir = None if out is None else Path(out)
     if outdir is not None:
         outdir.mkdir(parents=True, exist_ok=True)
-    if s.figures and outdir is not None:
+    if drawn:
         fitted = P.replace(**{k: res[k] for k in ENERGETIC})
         res["figure3"] = figs.figure3(fitted, figs.figure3_trials(a.trials),
                                       outdir / f"{stem}_fig3.png", mass=a.mass,
                                       method=s.sim_method,
                                       title=f"Animal {a.id}: force and metabolic power")
+        steps.advance(1, "Fig. 4, work loops")
         figs.figure4([res], outdir / f"{stem}_fig4.png", title=f"Animal {a.id}")
         figs.work_loops(res, prob.traces(), P.l_mtc_opt, outdir / f"{stem}_workloops.png")
+        steps.advance(1, "the files")
     res["provenance"]["wall_time_s"] = time.perf_counter() - t_start
     d = json.loads(json.dumps(jsonable(res), allow_nan=False))
     if outdir is not None:
         write_json(outdir / f"{stem}.json", d)
         tables.write_animal_report(d, outdir, stem)
+    steps.advance(1, "done")
     return EnergeticsResult(d)
 
 

@@ -10,6 +10,12 @@ the provenance and writes the result files:
 * ``animal_K_static.csv`` and ``animal_K_dynamic.csv`` (rows like the article's Tables 2
   and 3), ``animal_K_starts.csv`` (every start: fit, status, iterations, cost);
 * ``animal_K.checkpoint.json``, so that the same call resumes.
+
+Progress: ``progress`` prints lines (the stages' starts and iterations, the summary) to
+``stream``; the progress display (:mod:`huxley_casadi.progress`, silent unless a
+:class:`~huxley_casadi.progress.Console` is open) hears of the animal, its planned stages
+(:func:`~huxley_casadi.problems.procedure.planned_stages`), the compilation, every fit, start
+and iteration.
 """
 from __future__ import annotations
 
@@ -17,11 +23,12 @@ import sys
 import time
 from pathlib import Path
 
+from .. import progress as progress_display
 from ..errors import UserError
 from ..estimation import Checkpoint
 from ..io import Animal, load_animals
 from ..parameters import DYNAMIC, STATIC, UNITS
-from ..problems.procedure import AnimalFit, compile_steps, identify_animal
+from ..problems.procedure import AnimalFit, compile_steps, identify_animal, planned_stages
 from ..problems.settings import IdentifySettings
 from ..records import provenance, write_csv, write_json
 from .results import IdentificationResult
@@ -42,7 +49,10 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
     ``settings`` default to the command line's (``IdentifySettings()``). With ``out`` (a
     directory) the result files of the module docstring are written there and a rerun
     resumes from the checkpoint (``fresh``: start again); without it nothing is written.
-    ``progress``: progress lines to ``stream`` (default stderr). Bad input raises
+    ``progress``: progress lines to ``stream`` (default stderr) and the summary; the
+    progress bars are a :class:`~huxley_casadi.progress.Console`'s (``with
+    hc.progress.Console(): ...``; see the module docstring), which stand for the lines
+    when they would share stderr (the summary stays). Bad input raises
     :class:`~huxley_casadi.errors.UserError`; a fit whose every start failed raises
     :class:`~huxley_casadi.errors.SolverFailure`.
     """
@@ -57,23 +67,33 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
         ck_path = out / f"{stem}.checkpoint.json"
         if fresh and ck_path.exists():
             ck_path.unlink()
-    if s.scheduler is None:
-        # on a cold cache, every step the fits will load, compiled side by side first
-        # (the fits' processes would compile them one after another, or wait for them)
-        def say(msg):
-            if progress:
-                print(f"[animal {a.id}] {msg}", file=stream or sys.stderr, flush=True)
+    display = progress_display.current()
+    display.plan(f"animal {a.id}", planned_stages(s))
+    lines = progress and not (display.shows and stream is None)
+    try:
+        if s.scheduler is None:
+            # on a cold cache, every step the fits will load, compiled side by side first
+            # (the fits' processes would compile them one after another, or wait for them)
+            def say(msg):
+                if lines:
+                    display.write(f"[animal {a.id}] {msg}", stream or sys.stderr)
 
-        compile_steps(s, progress=say)
-    res = identify_animal(a.trials, a.fibre_length_rest, s, animal=a.id,
-                          checkpoint=Checkpoint(ck_path), progress=progress, stream=stream)
+            display.phase("loading (on a cold cache: compiling) the collocation steps")
+            compile_steps(s, progress=say)
+        res = identify_animal(a.trials, a.fibre_length_rest, s, animal=a.id,
+                              checkpoint=Checkpoint(ck_path), progress=lines, stream=stream)
+    except BaseException as e:
+        display.finish("interrupted" if isinstance(e, KeyboardInterrupt) else "failed")
+        raise
+    display.complete()          # (the stages with iterations; what follows has none)
+    display.phase("fitted: writing the results")
     d = res.to_dict()
     d["provenance"] = _provenance(data, a.id, s, res, time.perf_counter() - t0, ck_path)
     result = IdentificationResult(d)
     if out is not None:
         write_files(result, res, out)
     if progress:
-        print(summary(d), file=stream or sys.stderr, flush=True)
+        display.write(summary(d), stream or sys.stderr)
     return result
 
 

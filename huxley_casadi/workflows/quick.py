@@ -1,6 +1,8 @@
 """The quick study's reduced recording: a few trials of the first animals.
 
-:data:`QUICK` is the reduced study of ``huxley-casadi study --quick``;
+:data:`QUICK` is the reduced study of ``huxley-casadi study --quick``: the default
+identification procedure with one start per fit, on ten of the 36 force trials of each of
+the first two animals (and every metabolic trial);
 :func:`quick_trials` picks an animal's trials for it and :func:`write_quick_data` writes
 the reduced recording the quick study works on.
 """
@@ -19,14 +21,19 @@ from ..records import file_sha256
 #: the file name of the quick study's recording in the study directory
 QUICK_DATA = "quick_data.h5"
 
-#: the reduced study of ``--quick``. One round: the static fit uses the literature prior
-#: of the dynamic parameters (problems.dynamic.PRIOR) and is not redone with the fitted
-#: ones, which biases F_max by the few per cent the 100-Hz plateau depends on τ_act,
-#: τ_deact and κ — acceptable for a demonstration, not for results.
+#: the reduced study of ``--quick``: the default procedure (problems/procedure.py) with one
+#: start per fit, on a few trials. Its steps are all needed to reach the noise floor: stage
+#: 1 with the literature prior of the dynamic parameters (problems.dynamic.PRIOR) puts
+#: F_max off by the prior's error in the 100-Hz plateau (animal 1: +8.3 %), and a stage 2
+#: held at that F_max settles at the optimum of the wrong problem (animal 1: RMSE_rel
+#: 1.13 % against the truth's 0.28 %, κ +68 %, g2 −91 %), so the first stage 2 fits F_max
+#: too; the second stage 1 and the joint fit then remove the static errors of up to 4 %
+#: that stage 1 with the prior dynamics leaves (docs/identification.md §1). Two rounds:
+#: the joint fit follows round 2's stage 1.
 QUICK = dict(
     starts=1,               # dynamic starts
     static_starts=1,        # static starts
-    max_rounds=1,           # static/dynamic alternations
+    max_rounds=2,           # static/dynamic rounds before the joint fit
     animals=2,              # the first animals of the file, unless --animals says otherwise
     # per animal: the force–length trials nearest these offsets from l_MTC,opt [m] (the
     # whole range, two of them long enough for passive force), the force–frequency trials
@@ -35,10 +42,11 @@ QUICK = dict(
     force_length_offsets=(-1.0e-3, -0.25e-3, 0.25e-3, 0.75e-3),
     force_frequency_rates=(30.0, 100.0),
     sinusoids=((0.25e-3, 2.0), (0.50e-3, 3.0)),
-    # one round leaves no place for the joint fit; one step per sample
-    samples_per_step=1, joint=False, joint_single_pass=False, refine_solver="ipopt",
+    # the procedure's options, as IdentifySettings() has them: stage 2 over up to two
+    # samples per step, the joint fit in one pass on the refined grid by trust-region
+    # least squares
+    samples_per_step=2, joint=True, joint_single_pass=True, refine_solver="trf",
 )
-
 
 def _nearest(trials, score):
     return min(trials, key=lambda tr: (score(tr), tr.name)) if trials else None

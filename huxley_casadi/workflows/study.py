@@ -34,10 +34,20 @@ into the directory stops at once with a :class:`UserError` naming the first.
 
 ``quick=True`` runs a reduced study (:data:`~huxley_casadi.workflows.quick.QUICK`): the
 first two animals (unless ``animals`` are given), a subset of the trials of each
-(written to ``DIR/quick_data.h5``), one start per fit, one static/dynamic round. It shows
-the whole pipeline and report in minutes; its numbers are not the article's procedure
-(fewer trials constrain the dynamic parameters less). ``data`` may not be that file itself:
+(written to ``DIR/quick_data.h5``) and the default procedure with one start per fit (two
+static/dynamic rounds, F_max free in the first stage 2, the joint fit). It shows the whole
+pipeline and report in minutes and recovers the virtual truth; with fewer trials the
+dynamic parameters are less constrained than on the full recording (g2 the most). ``data`` may not be that file itself:
 the study would overwrite its own input.
+
+Progress: the study's lines (``[study] …``: one per finished animal, the
+cross-validation, the report) go to ``stream``; every animal's task keeps its state in
+``DIR/logs/animal_K.progress.json`` (:mod:`.study_task`), and a
+:class:`~huxley_casadi.progress.Console`, when one is open (``huxley-casadi study`` on a
+terminal), shows from them the animals done, each running animal's stage, start and
+iteration, and the elapsed and estimated remaining time (from the iteration budget of
+:func:`~huxley_casadi.problems.procedure.planned_stages`). On Dask the dashboard's
+address is the first line.
 """
 from __future__ import annotations
 
@@ -54,18 +64,20 @@ from pathlib import Path
 
 from filelock import FileLock, Timeout
 
+from .. import progress
 from ..errors import EXIT_OK, EXIT_SOLVER_FAILURE, EXIT_USER_ERROR, SolverFailure, UserError
 from ..io import load_animals, read_provenance
 from ..parameters import Parameters
 from ..problems import crossval
-from ..problems.procedure import compile_steps
+from ..problems.procedure import compile_steps, planned_stages
 from ..problems.settings import JOINT_REFINED_DXI, IdentifySettings
 from ..processes import run_in_processes
 from ..records import Settings, file_sha256, provenance, write_json
 from ..reporting import write_report
+from ..reporting.figures import figure_crossval
 from .quick import QUICK, QUICK_DATA, quick_trials, write_quick_data
 from .study_task import (CROSSVAL_DIR, IDENT_DIR, LOG_DIR, STATE_FILE, data_keys, guarded_task,
-                         read_json, run_on_dask, stage_error)
+                         progress_path, read_json, run_on_dask, stage_error)
 
 #: the options whose default is the mode's (QUICK or FULL)
 _MODE_OPTIONS = ("starts", "static_starts", "max_rounds", "samples_per_step", "joint",
@@ -252,12 +264,6 @@ def _refuse_own_input(data: Path, out: Path) -> None:
                         f"{q}, which it rewrites; pass the full recording")
 
 
-def _hms(s: float) -> str:
-    m, s = divmod(int(round(s)), 60)
-    h, m = divmod(m, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
-
-
 def _select_animals(all_ids, wanted, data) -> list:
     if not wanted:
         return list(all_ids)
@@ -287,9 +293,10 @@ def run_study(settings: StudySettings, stream=None) -> StudySummary:
     report), and ``summary.exit_code`` is 1 (bad input) or 3 (a solver failure).
     """
     out_stream = stream or sys.stderr
+    display = progress.current()
 
     def say(msg):
-        print(f"[study] {msg}", file=out_stream, flush=True)
+        display.write(f"[study] {msg}", out_stream)
 
     t_start = time.perf_counter()
     o = settings.resolved()
@@ -359,24 +366,29 @@ def _run(o: StudySettings, data: Path, out: Path, say, t_start: float) -> StudyS
     t_tasks = time.perf_counter()
     n_done = [0]
 
+    board = progress.current().board(
+        "study", {str(k): progress_path(out, k) for k in ids}, planned_stages(ident))
+
     def on_done(res):
+        board.ended(res["animal"], "failed" if res.get("errors") else "done")
         n_done[0] += 1
         summary.tasks[res["animal"]] = res
         for e in res.get("errors", []):
             summary.errors.append(dict(animal=res["animal"], **e))
         el = time.perf_counter() - t_tasks
         say(f"animal {res['animal']} ({n_done[0]} of {len(specs)}): {_describe(res)}; "
-            f"elapsed {_hms(el)}")
+            f"elapsed {progress.hms(el)}")
         for e in res.get("errors", []):
             say(f"  animal {res['animal']}: {e['stage']} failed: {e['message']}")
         state["tasks"][res["animal"]] = {k: v for k, v in res.items()}
         write_json(out / STATE_FILE, state)
 
     try:
-        if o.scheduler:
-            run_on_dask(specs, o.scheduler, on_done)
-        else:
-            run_in_processes(guarded_task, [(s,) for s in specs], o.workers, on_done)
+        with board:
+            if o.scheduler:
+                run_on_dask(specs, o.scheduler, on_done, say)
+            else:
+                run_in_processes(guarded_task, [(s,) for s in specs], o.workers, on_done)
     except KeyboardInterrupt:
         say("interrupted: finished starts and animals are kept; rerun the same command to "
             "resume")
@@ -411,9 +423,9 @@ def _run(o: StudySettings, data: Path, out: Path, say, t_start: float) -> StudyS
     if summary.report:
         say(f"report: {summary.report['markdown']}, {summary.report['html']} "
             f"({len(summary.report.get('figures', []))} figures)")
-    say(f"done in {_hms(summary.timings['total'])} (animals {_hms(summary.timings['animals'])}, "
-        f"cross-validation {_hms(summary.timings['crossval'])}, report "
-        f"{_hms(summary.timings['report'])}); {len(summary.errors)} error(s)")
+    t = {k: progress.hms(v) for k, v in summary.timings.items()}
+    say(f"done in {t['total']} (animals {t['animals']}, cross-validation {t['crossval']}, "
+        f"report {t['report']}); {len(summary.errors)} error(s)")
     return summary
 
 
@@ -450,11 +462,13 @@ def crossvalidate(data, out: Path, ids, o: StudySettings, say) -> dict | None:
     say(f"cross-validation: {len(fits)} × {len(fits)} animals on "
         f"{min(o.workers, len(fits))} process(es)")
     try:
-        cv = crossval.crossval_matrix(trials, fits, workers=o.workers)
+        with progress.current().counter("cross-validation pairs", len(fits) ** 2) as pairs:
+            cv = crossval.crossval_matrix(trials, fits, workers=o.workers)
+            pairs.advance(len(fits) ** 2)
     except (UserError, SolverFailure) as e:
         say(f"cross-validation failed: {e}")
         return dict(status="failed", error=stage_error("crossval", e))
-    crossval.write(cv, cv_dir, dict(data=str(data), study=str(out)))
+    crossval.write(cv, cv_dir, dict(data=str(data), study=str(out)), figure=figure_crossval)
     d = read_json(cv_dir / "crossval.json")
     d["study_key"] = key
     write_json(cv_dir / "crossval.json", d)

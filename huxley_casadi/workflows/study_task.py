@@ -12,6 +12,12 @@ the file are not, and a moved file is no reason to redo anything. A result whose
 workflow does not record these digests (the identification, the energetics) gets a
 sidecar ``input_<result>.json`` (:func:`write_stamp`) that holds them together with the
 SHA-256 of the result file it describes; the model checks record them themselves.
+
+Progress: each task keeps its animal's state (stage, start, iterations; the model checks
+and energetics after them) in ``DIR/logs/animal_K.progress.json`` beside its log
+(:class:`huxley_casadi.progress.FileTracker`), which the study's console reads: a file,
+because the task may run in another process or on a Dask worker (which already shares
+the study directory), and because it outlives a worker that dies.
 """
 from __future__ import annotations
 
@@ -25,8 +31,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .. import progress
 from ..errors import SolverFailure, UserError
 from ..io import load_animals
+from ..problems.procedure import planned_stages
 from ..problems.settings import IdentifySettings
 from ..records import file_sha256, write_json
 from .checks import model_checks
@@ -193,6 +201,8 @@ def animal_task(spec: dict) -> dict:
     log_path = out / LOG_DIR / f"animal_{k}.log"
     log_path.parent.mkdir(parents=True, exist_ok=True)
     result = dict(animal=str(k), stages=stages, errors=errors)
+    tracker = progress.FileTracker(progress_path(out, k), f"animal {k}",
+                                   planned_stages(settings))
 
     def stage(name, fn):
         """Run ``fn`` as stage ``name``: "skipped" when it returns that, else "done"."""
@@ -228,19 +238,22 @@ def animal_task(spec: dict) -> dict:
         if not fresh and identification_done(ident_path, spec["data"], settings, want):
             if stamp_matches(ident_path, want) is None:
                 write_stamp(ident_path, want)
+            tracker.complete(preloaded=True)
             return "skipped"
         identify(spec["data"], k, settings, out=out / IDENT_DIR, fresh=fresh, progress=True,
                  stream=log)
         write_stamp(ident_path, want)
         return None
 
-    with open(log_path, "a") as log:
+    with progress.using(tracker), open(log_path, "a") as log:
         print(f"--- study task, animal {k}, {time.strftime('%Y-%m-%d %H:%M:%S')}", file=log,
               flush=True)
         # 1. identification
         if not stage("identification", identification):
+            tracker.finish("failed")
             result["wall_time"] = time.perf_counter() - t0
             return result
+        tracker.phase("model checks")
         ident = read_json(ident_path)
         ident_sha, data_sha = file_sha256(ident_path), file_sha256(spec["data"])
         animals = load_animals(spec["data"])
@@ -264,6 +277,7 @@ def animal_task(spec: dict) -> dict:
             stage("checks", checks)
 
         # 3. energetics, with the identified parameters and (virtual data) with the truth
+        tracker.phase("energetics")
         has_met = any(tr.kind == "metabolic" for tr in a.trials)
         if not has_met:
             stages["energetics"] = dict(status="no metabolic trials", wall_time=0.0)
@@ -278,6 +292,7 @@ def animal_task(spec: dict) -> dict:
                                                           sim_method=spec["sim_method"]),
                                        out=out / ENERGETICS_DIR)))
             if truth is not None:
+                tracker.phase("energetics with the truth parameters")
                 en_path = out / ENERGETICS_TRUTH_DIR / f"energetics_{a.id}.json"
                 prov = (read_json(en_path) or {}).get("provenance", {})
                 stage("energetics_truth", lambda: skip_or_make(
@@ -289,8 +304,14 @@ def animal_task(spec: dict) -> dict:
             print(f"{e['stage']} failed ({e['kind']}): {e['message']}", file=log)
             if e.get("traceback"):
                 print(e["traceback"], file=log)
+    tracker.finish("failed" if errors else "done")
     result["wall_time"] = time.perf_counter() - t0
     return result
+
+
+def progress_path(out, animal) -> Path:
+    """The progress file of animal ``animal``'s task in the study directory ``out``."""
+    return Path(out) / LOG_DIR / f"animal_{animal}.progress.json"
 
 
 def guarded_task(spec: dict) -> dict:
@@ -307,7 +328,9 @@ def guarded_task(spec: dict) -> dict:
 # ---------------------------------------------------------------------------------------
 # running the tasks
 # ---------------------------------------------------------------------------------------
-def run_on_dask(specs, address, on_done):
+def run_on_dask(specs, address, on_done, say=None):
+    """Run :func:`guarded_task` of every spec on the Dask scheduler at ``address``;
+    ``on_done(result)`` as each finishes; ``say``: a line with the dashboard's address."""
     try:
         from dask.distributed import Client, as_completed   # (optional: the [distributed] extra)
     except ImportError:
@@ -317,6 +340,8 @@ def run_on_dask(specs, address, on_done):
         client = Client(address, timeout="30s")
     except (OSError, TimeoutError) as e:
         raise UserError(f"cannot connect to the Dask scheduler at {address!r}: {e}") from None
+    if say is not None:
+        say(f"Dask scheduler {address}: dashboard {client.dashboard_link}")
     try:
         futs = [client.submit(guarded_task, s, pure=False, key=f"study-animal-{s['animal']}-"
                               f"{hashlib.sha1(repr(sorted(s.items())).encode()).hexdigest()[:10]}")

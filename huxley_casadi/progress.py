@@ -1,1 +1,0 @@
-"""Console progress with elapsed and remaining time for the long workflows."""
