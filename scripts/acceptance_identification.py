@@ -16,7 +16,7 @@ the truth recorded in the file's provenance and prints (and writes to ``--doc``)
 
 * per animal, recovered against truth for every static and dynamic parameter;
 * the dynamic fit's RMSE_rel against the RMSE_rel of the truth parameters on the same data
-  (criterion: within 0.3 percentage points — the noise floor);
+  (criterion: within 0.05 percentage points — the noise floor);
 * static parameters within 2 % of truth; dynamic parameters within 10 % of truth, or, where
   not, whether the identifiability analysis explains it: the deviation lies within three
   standard errors of the fit (log scale) and the parameter takes part in a poorly
@@ -151,7 +151,7 @@ def report(results: dict, judged: dict, timing: dict, args) -> str:
          f"the default grid: {_used(results, 'joint_single_pass', 'False')}; "
          f"huxley_casadi {hc.__version__}, model revision "
          f"{_used_prov(results, 'model_revision')}). Truth: the parameters recorded in the file's "
-         "provenance. Criteria: dynamic RMSE_rel within 0.3 percentage points of the truth's "
+         "provenance. Criteria: dynamic RMSE_rel within 0.05 percentage points of the truth's "
          "on the same data; static parameters within 2 %; dynamic parameters within 10 %, or "
          "the deviation within 3 standard errors (log scale) of the fit with the parameter "
          "part of a poorly determined eigen-direction (s.e. > 10 %).", ""]

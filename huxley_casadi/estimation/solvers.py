@@ -18,6 +18,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .. import progress as progress_display
 from ..records import jsonable
 from ..simulation import SimulationError
 from .callbacks import _Iteration, build_nlp
@@ -244,6 +245,7 @@ def _solve_trf(problem: LeastSquaresProblem, z0, index: int, n_starts: int, *,
             raise SimulationError(e.message)
         printer(len(history), e.cost)
         history.append(e.cost)
+        progress_display.current().iteration(len(history))   # (a Jacobian per TRF iteration)
         return e.J
 
     message, status = "", "Error_In_Evaluation"
