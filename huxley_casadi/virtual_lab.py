@@ -268,9 +268,9 @@ def _subsample(result: SimulationResult, r: int, n: int) -> SimulationResult:
 
 
 #: the time steps of the truth simulations: one step per sample interval, no step control
-#: (docs/numerics.md, "Time-step control"). The shipped recording was generated so and
-#: regenerates bit for bit from its seed; controlled steps move its forces by up to
-#: 3e-4 F_max, below the force noise but enough to flip quantisation levels.
+#: (docs/numerics.md, "Time step: error estimate and control"). The shipped recording was
+#: generated so and regenerates bit for bit from its seed; controlled steps move its forces
+#: by up to 3e-4 F_max, below the force noise but enough to flip quantisation levels.
 UNCONTROLLED = {"collocation": dict(atol_force=None, rtol_flux=None)}
 
 

@@ -14,10 +14,10 @@ from typing import Any
 #: the local linear model in the metric of the covariance σ²(JᵀJ)⁻¹ (docs/identification.md
 #: §2–3). Why: IPOPT's ``tol`` is not met on these costs (the simulated forces carry a
 #: discretisation ripple), and Gauss–Newton converges only linearly along the weakly
-#: determined directions of a least-squares problem whose residual is the noise, so a start
-#: at its optimum went on for 5–7 iterations until the stall test below stopped it, moving
-#: by less than 0.1 standard errors (virtual animal 1, quick study: 0.2, 0.06, 0.02, 0.005,
-#: 0.001 standard errors at iterations 7–11). Status :data:`CONVERGED_GN`, a success.
+#: determined directions of a least-squares problem whose residual is the noise: without
+#: this test a start at its optimum goes on for 5–7 iterations, each moving the estimate by
+#: less than 0.1 standard errors, until the stall test below stops it (docs/identification.md
+#: §5). Status :data:`CONVERGED_GN`, a success.
 GN_STEP_SE = 0.1
 CONVERGED_GN = "Converged_GN_Step"
 

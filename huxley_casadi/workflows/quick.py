@@ -48,6 +48,7 @@ QUICK = dict(
     samples_per_step=2, joint=True, joint_single_pass=True, refine_solver="trf",
 )
 
+
 def _nearest(trials, score):
     return min(trials, key=lambda tr: (score(tr), tr.name)) if trials else None
 
