@@ -438,7 +438,7 @@ class RadauStepper:
         the reservoir's and γ's exact integrals. The bridges that left at the right (at
         x > x_hi, where the split weight is 1 and g ≥ g1 x_hi + g3) are counted as
         detached in J2 as they leave."""
-        dxi, dt = self.model.grid.dxi, pre["dt"]
+        dxi = self.model.grid.dxi
         tot = [ca.sum1(v) * dxi for v in gn]
         split = [ca.dot(wi, v) * dxi for wi, v in zip(w, gn)]
         return self._integrals_from_sums(pre, tot, split)

@@ -185,7 +185,6 @@ class HuxleyModel:
         ``moment``, ``flux_below``: force moment and detachment flux of bridges kept
         outside the grid below it (see collocation.py).
         """
-        P = self.P
         if fg is None:
             fg = self.rates_at(x)
         energetics = self.energetics(n, gamma, x, g=fg[1], w=w, flux_below=flux_below)
@@ -248,12 +247,23 @@ class HuxleyModel:
                 ca.Function("alg", args, [self.alg_expr], names, ["alg"]))
 
 
+def isometric_residual(P: Parameters, l_mtc, l_ce, q=0.0):
+    """The force balance of a bundle in a steady isometric state [N] (docs/model.md Eqn 2
+    with Eqns 1, 3, 4): F_SEE(l_MTC − l_CE) − q F_max f_isom(l_CE) − F_PEE(l_CE) −
+    F_reg(l_CE), for the active state ``q`` (0: at rest). It falls strictly with l_CE, so
+    its root is unique. Numbers or arrays."""
+    return (elements.see_force(l_mtc - l_ce, P.F_max, P.l_see_slack, P.eps_see)
+            - q * P.F_max * elements.f_isom(l_ce, P.l_ce_opt, P.width)
+            - elements.pee_force(l_ce, P.F_max, P.l_pee_slack, P.eps_pee)
+            - elements.reg_force(l_ce, P.F_max, P.l_ce_opt, P.eps_reg))
+
+
 def rest_state(params: Parameters, l_mtc0: float) -> tuple[float, float]:
     """Consistent initial l̃_CE of the bundle at rest (docs/model.md §6), by a rootfinder.
 
-    With n = 0 the balance is F_SEE(l_MTC − l_CE) = F_PEE(l_CE) + F_reg(l_CE). Its left
-    side falls and its right side rises strictly with l_CE, so the root is unique; it is
-    bracketed and found with scipy's brentq (no reliance on IDAS calc_ic, CasADi #3481).
+    With n = 0 the balance is F_SEE(l_MTC − l_CE) = F_PEE(l_CE) + F_reg(l_CE)
+    (:func:`isometric_residual` at q = 0), whose root is unique; it is bracketed and found
+    with scipy's brentq (no reliance on IDAS calc_ic, CasADi #3481).
     Returns (l̃_CE, γ_rest).
     """
     from scipy.optimize import brentq      # (lazily: SciPy is slow to import)
@@ -261,10 +271,7 @@ def rest_state(params: Parameters, l_mtc0: float) -> tuple[float, float]:
     P = params
 
     def r(z):
-        l_ce = z * P.l_ce_opt
-        return (elements.see_force(l_mtc0 - l_ce, P.F_max, P.l_see_slack, P.eps_see)
-                - elements.pee_force(l_ce, P.F_max, P.l_pee_slack, P.eps_pee)
-                - elements.reg_force(l_ce, P.F_max, P.l_ce_opt, P.eps_reg)) / P.F_max
+        return isometric_residual(P, l_mtc0, z * P.l_ce_opt) / P.F_max
 
     lo, hi = 0.2, l_mtc0 / P.l_ce_opt
     if not (r(lo) > 0 > r(hi)):

@@ -25,6 +25,7 @@ from typing import Mapping
 import numpy as np
 
 from .. import elements
+from ..model import isometric_residual
 from ..parameters import Parameters
 from .formatting import animal_key
 
@@ -71,14 +72,12 @@ def style_axes(ax) -> None:
 def isometric_force(P: Parameters, l_mtc, q: float) -> np.ndarray:
     """The model's steady isometric MTC force [N] at MTC lengths ``l_mtc`` [m] and constant
     active state ``q`` (docs/model.md Eqns 1–4, §6): the CE length balancing
-    F_SEE(l_MTC − l_CE) = q F_max f_isom(l_CE) + F_PEE(l_CE) + F_reg(l_CE), by bisection."""
+    F_SEE(l_MTC − l_CE) = q F_max f_isom(l_CE) + F_PEE(l_CE) + F_reg(l_CE)
+    (:func:`~huxley_casadi.model.isometric_residual`), by bisection."""
     l_mtc = np.atleast_1d(np.asarray(l_mtc, dtype=float))
 
     def resid(l_ce):
-        return (elements.see_force(l_mtc - l_ce, P.F_max, P.l_see_slack, P.eps_see)
-                - q * P.F_max * elements.f_isom(l_ce, P.l_ce_opt, P.width)
-                - elements.pee_force(l_ce, P.F_max, P.l_pee_slack, P.eps_pee)
-                - elements.reg_force(l_ce, P.F_max, P.l_ce_opt, P.eps_reg))
+        return isometric_residual(P, l_mtc, l_ce, q)
 
     hi = l_mtc - P.l_see_slack                       # SEE slack: resid <= 0
     lo = l_mtc - elements.see_length(3.0 * P.F_max, P.F_max, P.l_see_slack, P.eps_see)

@@ -147,7 +147,7 @@ class DesignResult:
             dur = "" if row[4] == "" else f"{row[4]:.2f}"
             lines.append("| " + " | ".join([str(row[0]), row[1], dur]
                                             + [f"{v:.3g}" for v in row[6:]]) + " |")
-        lines += ["", f"The fit's own (sandwich) s.e. of the existing data: "
+        lines += ["", "The fit's own (sandwich) s.e. of the existing data: "
                       + ", ".join(f"log {n} {v:.3g}" for n, v in zip(self.names, self.se_reported))
                   + ".", "", "Recommended trials:", ""]
         for r, c in enumerate(self.recommended, 1):
