@@ -36,6 +36,11 @@ def phi(a):
     return _INV_SQRT_2PI * np.exp(-0.5 * a * a)
 
 
+def exp(a):
+    """e^a."""
+    return ca.exp(a) if is_symbolic(a) else np.exp(a)
+
+
 def pos(a):
     """max(0, a)."""
     if is_symbolic(a):

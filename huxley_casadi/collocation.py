@@ -356,8 +356,8 @@ class RadauStepper:
         n = self._shift(n, m)
         c = c + m * mdl.grid.dxi
         # γ exactly (linear ODE with constant stimulus on the step, Eqn 6); q by Eqn 5
-        tau = P["tau_deact"] + (P["tau_act"] - P["tau_deact"]) * stim
-        gam = [stim + (gamma - stim) * ca.exp(-ci * dt / tau) for ci in _C]
+        tau = elements.activation_tau(stim, P["tau_act"], P["tau_deact"])
+        gam = [elements.gamma_after(gamma, stim, ci * dt, tau) for ci in _C]
         qs = ca.vertcat(*[elements.active_state(g_, P["kappa"], P["n_coop"]) for g_ in gam]) * xb
         # q·f_isom at the step's start (the local error estimate's dn/dt there)
         qf0 = (elements.active_state(gamma, P["kappa"], P["n_coop"]) * xb

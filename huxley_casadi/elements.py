@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._math import fmax, pos
+from ._math import exp, fmax, pos
 
 
 def see_force(l_see, F_max, l_see_slack, eps_see):
@@ -55,5 +55,15 @@ def gamma_rate(gamma, stim, tau_act, tau_deact):
     The switch is written on ``stim`` alone (stim is 0 or 1 and γ ≤ 1): identical to the
     comparison stim ≥ γ for every reachable state, and free of a state-dependent kink.
     """
-    tau = tau_deact + (tau_act - tau_deact) * stim
-    return (stim - gamma) / tau
+    return (stim - gamma) / activation_tau(stim, tau_act, tau_deact)
+
+
+def activation_tau(stim, tau_act, tau_deact):
+    """τ of Eqn 6 (docs/model.md): τ_act while stimulated (stim = 1), else τ_deact."""
+    return tau_deact + (tau_act - tau_deact) * stim
+
+
+def gamma_after(gamma, stim, t, tau):
+    """γ a time ``t`` after the value ``gamma`` under a constant ``stim``, time constant
+    ``tau`` (:func:`activation_tau`): Eqn 6's exact solution, stim + (γ − stim) e^{−t/τ}."""
+    return stim + (gamma - stim) * exp(-t / tau)

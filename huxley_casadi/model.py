@@ -222,6 +222,16 @@ class HuxleyModel:
                "p_cb", "p_act", "p_tot", "residual", "n_edge")
 
     @cached_property
+    def activation_outputs(self) -> ca.Function:
+        """(γ, J1, J2, p) → (q, P_cb, P_act, P_tot): the outputs that follow from γ and
+        the detachment fluxes alone (Eqns 5, 11–13; a row of values per input)."""
+        g, j1, j2 = ca.SX.sym("gamma"), ca.SX.sym("j1"), ca.SX.sym("j2")
+        q, _ = self.activation(g, self.P["l_ce_opt"])
+        _, _, p_cb, p_act, p_tot = self.energetics_from_fluxes(j1 + j2, j2, g)
+        return ca.Function("activation_outputs", [g, j1, j2, self.p], [q, p_cb, p_act, p_tot],
+                           ["gamma", "j1", "j2", "p"], ["q", "p_cb", "p_act", "p_tot"])
+
+    @cached_property
     def output_function(self) -> ca.Function:
         """(x, z, l_mtc, c, p) → every output of a simulation (one column per sample)."""
         x = ca.vertcat(self.n, self.gamma)

@@ -304,6 +304,9 @@ def write_protocol_csv(path, trials, l_mtc_opt: float, pulse_width: float | None
 def read_protocol_csv(path, l_mtc_opt: float) -> list[Trial]:
     """The trials of a protocol CSV (:func:`write_protocol_csv`) for a bundle whose
     l_MTC,opt is ``l_mtc_opt`` [m], in file order; pulses at the rising edges of ``stim``.
+    A trial of kind ``unknown`` whose conditions are a ramp's (``distance`` and ``speed``
+    on its ``# meta`` line, :func:`ramp_trial`) is read as kind ``ramp``, so that a
+    protocol that labels its ramps ``unknown`` still records trials the dynamic fit uses.
     A malformed file raises ``ValueError`` naming the file, line and field."""
     import csv
     import json
@@ -349,9 +352,97 @@ def read_protocol_csv(path, l_mtc_opt: float) -> list[Trial]:
         t, s = np.array(g["t"]), np.array(g["stim"]) >= 0.5
         rising = s & ~np.concatenate([[False], s[:-1]])
         m = {k: v for k, v in meta.get(name, {}).items() if k != "kind"}
+        kind = g["kind"]
+        if kind == "unknown" and {"distance", "speed"} <= set(m):
+            kind = "ramp"
         try:
             out.append(Trial(t=t, l_mtc=l_mtc_opt + np.array(g["dl"]), pulse_times=t[rising],
-                             name=name, kind=g["kind"], meta=m))
+                             name=name, kind=kind, meta=m))
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# a recording's lengths replaced by the motor's command (the protocol CSV)
+# ---------------------------------------------------------------------------------------
+#: RMS difference [m] between a recorded length and its command (after the offset) above
+#: which the command is not the movement recorded (another trial of that name, another
+#: protocol, a motor that does not follow): 10 µm, ten times the virtual lab's 12-bit
+#: step over ±2 mm and three times the smoothing spline's largest error during a ramp
+COMMAND_MISMATCH = 10e-6
+
+
+def with_command_lengths(trials, path, *, animal="?") -> tuple[list[Trial], dict]:
+    """``trials`` (a recording's) with the length of every trial that the protocol CSV
+    ``path`` names replaced by its command, and a record of what was done.
+
+    Why: a recorded motor position is quantised (12 bits over ±2 mm in the virtual lab)
+    and is read through a smoothing spline, which is up to 3 µm off during a ramp's
+    speed-up; in fast shortening, with the stiff series element, that is a force error of
+    several noise levels and biases g2 (docs/design.md §4). The command is exact, so a
+    replaced trial is interpolated, not smoothed (``smooth_length=False``). Its force,
+    pulses, kind (``ramp`` where the recording says ``unknown`` and the protocol
+    ``ramp``), conditions and sample times stay the recording's.
+
+    The offset: the protocol's lengths are ``dl = l_MTC − l_MTC,opt`` about the rig's
+    zero, which a recording does not state (l_MTC,opt is a parameter the fit estimates).
+    ``l = dl + c`` with the one ``c`` [m] that matches the recorded lengths of all the
+    replaced trials best in least squares (their mean difference): one offset, because the
+    motor has one zero for the session; from every sample, so that the quantisation
+    averages out (to well under a µm), and no parameter is needed.
+
+    Checks (a ``ValueError`` of one line naming the file, animal, trial and field): a
+    named trial's samples must be the recording's (the same count, each time within 1 %
+    of a sampling interval); its recorded length must follow the command within
+    :data:`COMMAND_MISMATCH` RMS; and at least one trial of the protocol must be in the
+    recording. Protocol trials that the recording lacks are left out.
+
+    The record: ``file``, ``sha256``, ``offset`` [m], ``trials`` (the names replaced) and
+    ``rms_difference`` [m] per trial (recorded − command, after the offset).
+    """
+    from .records import file_sha256
+
+    where = f"{path}: animal {animal}"
+    recorded = list(trials)
+    # (read about a recorded length, so that the Trial's check of SI metres applies)
+    ref = float(np.median(np.concatenate([tr.l_mtc for tr in recorded]))) if recorded else 0.0
+    command = {tr.name: tr for tr in read_protocol_csv(path, ref)}
+    hits = [tr for tr in recorded if tr.name in command]
+    if not hits:
+        raise ValueError(f"{where}: none of the protocol's trials "
+                         f"({', '.join(list(command)[:5])}{', …' if len(command) > 5 else ''}) "
+                         f"is in the recording")
+    for tr in hits:
+        cmd = command[tr.name]
+        if cmd.t.size != tr.t.size:
+            raise ValueError(f"{where}: trial {tr.name!r}: field 't': {cmd.t.size} samples in "
+                             f"the protocol, {tr.t.size} in the recording")
+        tol = 0.01 * float(np.median(np.diff(tr.t)))
+        bad = np.abs((cmd.t - cmd.t[0]) - (tr.t - tr.t[0])) > tol
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{where}: trial {tr.name!r}: field 't': sample {i} at "
+                             f"{cmd.t[i] - cmd.t[0]:.6g} s from the start in the protocol, "
+                             f"{tr.t[i] - tr.t[0]:.6g} s in the recording")
+    diff = np.concatenate([tr.l_mtc - (command[tr.name].l_mtc - ref) for tr in hits])
+    c = float(np.mean(diff))
+    out, rms = [], {}
+    for tr in recorded:
+        cmd = command.get(tr.name)
+        if cmd is None:
+            out.append(tr)
+            continue
+        l = (cmd.l_mtc - ref) + c
+        rms[tr.name] = float(np.sqrt(np.mean((tr.l_mtc - l) ** 2)))
+        if rms[tr.name] > COMMAND_MISMATCH:
+            raise ValueError(f"{where}: trial {tr.name!r}: field 'l_mtc': the recorded length "
+                             f"is {rms[tr.name] * 1e6:.3g} µm RMS off the command (at most "
+                             f"{COMMAND_MISMATCH * 1e6:g} µm): not the movement recorded")
+        kind = cmd.kind if tr.kind == "unknown" else tr.kind
+        out.append(Trial(t=tr.t, l_mtc=l, pulse_times=tr.pulse_times, force=tr.force,
+                         name=tr.name, kind=kind, meta=tr.meta, blebbistatin=tr.blebbistatin,
+                         smooth_length=False))
+    record = dict(file=str(path), sha256=file_sha256(path), offset=c,
+                  trials=[tr.name for tr in hits], rms_difference=rms)
+    return out, record

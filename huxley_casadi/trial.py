@@ -14,7 +14,14 @@ from typing import Any, Mapping
 import numpy as np
 from scipy import interpolate
 
-KINDS = ("force_length", "force_frequency", "sinusoid", "metabolic", "unknown")
+#: the trial kinds: the protocol's (docs/experiment.md), ``ramp`` (an isovelocity ramp
+#: during a tetanus, :func:`huxley_casadi.protocol.ramp_trial`, docs/design.md §1) and
+#: ``unknown`` (no fit uses it)
+KINDS = ("force_length", "force_frequency", "sinusoid", "metabolic", "ramp", "unknown")
+#: the kinds the dynamic fit uses (docs/model.md §8 step 2: the trials with a time course
+#: of the force that the dynamic parameters shape; a ramp's shortening at constant speed
+#: is what the detachment rate g2 acts on, docs/design.md §5)
+DYNAMIC_KINDS = ("force_frequency", "sinusoid", "ramp")
 
 #: l_MTC outside this range cannot be SI metres (mm passed as m, or a unit slip)
 L_MIN, L_MAX = 1e-4, 1.0

@@ -1,6 +1,6 @@
 """Cross-validation of the dynamic fits (docs/model.md §8; the article's Table 4).
 
-Each animal's dynamic trials (sinusoid and force–frequency) are simulated with every
+Each animal's dynamic trials (sinusoid, force–frequency, ramp) are simulated with every
 animal's dynamic parameters; the morphology — the static parameters, and F_max in the
 Eqn 14 normalisation — stays the target animal's. Entry ``[i, j]`` of the matrix is the
 RMSE_rel [%] of animal ``i``'s data predicted with animal ``j``'s dynamic parameters; the

@@ -1,10 +1,12 @@
 """Stage 2 of docs/model.md §8: the dynamic parameters.
 
 Stage 2 fits ``f1, g2, g3, tau_act, tau_deact, kappa`` to all sinusoidal and
-force–frequency trials of one animal at once, minimising RMSE_rel (Eqn 14, normalised by
-the animal's static F_max), as one IPOPT NLP over all trials (single shooting with exact
-sensitivities, see :mod:`huxley_casadi.estimation`), from several seeded Sobol
-starts in :data:`~huxley_casadi.estimation.DYNAMIC_START_BOX`.
+force–frequency trials of one animal at once (and to its isovelocity ramps, kind
+``ramp``, when the lab recorded the ones ``huxley-casadi design`` recommends:
+docs/design.md), minimising RMSE_rel (Eqn 14, normalised by the animal's static F_max),
+as one IPOPT NLP over all trials (single shooting with exact sensitivities, see
+:mod:`huxley_casadi.estimation`), from several seeded Sobol starts in
+:data:`~huxley_casadi.estimation.DYNAMIC_START_BOX`.
 
 The per-animal procedure that alternates this stage with stage 1 is
 :func:`problems.procedure.identify_animal`.
@@ -21,10 +23,10 @@ from huxley_casadi.estimation import (DYNAMIC_BOUNDS, DYNAMIC_START_BOX, LeastSq
                                       ParameterSpace, sample_starts)
 from huxley_casadi.parameter_sets import lemaire2025
 from huxley_casadi.parameters import DYNAMIC, Parameters
-from huxley_casadi.trial import Trial
+from huxley_casadi.trial import DYNAMIC_KINDS, Trial
 
-#: trial kinds of the dynamic fit (docs/model.md §8 step 2)
-KINDS = ("force_frequency", "sinusoid")
+#: trial kinds of the dynamic fit (docs/model.md §8 step 2, and ramps: docs/design.md)
+KINDS = DYNAMIC_KINDS
 #: the sensitivities of the dynamic fit (one fixed tuple: compiled once)
 SENS_NAMES = DYNAMIC
 #: ... and of the first round's fit, where F_max is free too
@@ -39,7 +41,8 @@ PRIOR = {n: float(np.exp(np.mean([np.log(row[j]) for row in lemaire2025.TABLE3.v
 def dynamic_trials(trials: Sequence[Trial], where: str = "") -> list[Trial]:
     dyn = [tr for tr in trials if tr.kind in KINDS]
     if not dyn:
-        raise UserError(f"{where}: no sinusoid or force_frequency trials for the dynamic fit")
+        raise UserError(f"{where}: no {', '.join(KINDS[:-1])} or {KINDS[-1]} trials for the "
+                        f"dynamic fit")
     for tr in dyn:
         if tr.force is None:
             raise UserError(f"{where}: trial {tr.name!r}: field 'force' missing (needed for the fit)")
@@ -49,9 +52,10 @@ def dynamic_trials(trials: Sequence[Trial], where: str = "") -> list[Trial]:
 def prepare(trials: Sequence[Trial], base: Parameters, *, animal="?", round_: int = 1,
             bounds: dict | None = None, ipopt: dict | None = None,
             free_F_max: bool = False, samples_per_step: int = 1) -> LeastSquaresProblem:
-    """The dynamic problem of one animal: Eqn 14 over its sinusoid and force–frequency
-    trials, normalised by ``base.F_max`` (the static estimate; a fixed weight, also when
-    ``free_F_max`` lets F_max vary within :data:`F_MAX_RANGE` × it). ``samples_per_step``:
+    """The dynamic problem of one animal: Eqn 14 over its trials of :data:`KINDS`
+    (sinusoid, force–frequency, ramp), normalised by ``base.F_max`` (the static estimate;
+    a fixed weight, also when ``free_F_max`` lets F_max vary within :data:`F_MAX_RANGE` ×
+    it). ``samples_per_step``:
     see :class:`~huxley_casadi.estimation.LeastSquaresProblem`."""
     dyn = dynamic_trials(trials, f"animal {animal}")
     residual = Eqn14Residual([tr.t for tr in dyn], [tr.force for tr in dyn], base.F_max)

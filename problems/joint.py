@@ -61,8 +61,9 @@ def prepare(trials: Sequence[Trial], fibre_length_rest: float, base: Parameters,
 
     Parameters
     ----------
-    trials : the animal's trials (force_length ones for the windows, sinusoid and
-        force_frequency ones for Eqn 14; others are ignored).
+    trials : the animal's trials (force_length ones for the windows, those of
+        ``problems.dynamic.KINDS`` — sinusoid, force_frequency, ramp — for Eqn 14; others
+        are ignored).
     fibre_length_rest : fibre length at rest [m] (bounds l_ce_opt, as in stage 1).
     base : every parameter value; ``base.F_max`` normalises both parts of the residual
         (a fixed weight; F_max itself is free).

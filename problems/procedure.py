@@ -186,8 +186,8 @@ def identify_animal(trials: Sequence[Trial], fibre_length_rest: float,
 
     Parameters
     ----------
-    trials : the animal's trials (force_length for stage 1; sinusoid and force_frequency
-        for stage 2; others are ignored).
+    trials : the animal's trials (force_length for stage 1; sinusoid, force_frequency
+        and ramp for stage 2, ``problems.dynamic.KINDS``; others are ignored).
     fibre_length_rest : [m], bounds l_ce_opt to 0.9–1.1 × it.
     settings : the procedure (default: ``IdentifySettings()``, the command line's).
     base : the fixed parameter values (default: docs/model.md §9, ``Parameters()``).

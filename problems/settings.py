@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Mapping
 
 from huxley_casadi.errors import UserError
@@ -69,6 +70,10 @@ class IdentifySettings(Settings):
     workers : local worker processes for the starts (1: in this process).
     scheduler : address of a dask.distributed scheduler for the starts,
         ``tcp://host:port`` or ``host:port`` (None: local).
+    command_lengths : a protocol CSV (``huxley-casadi design``'s ``protocol_K.csv``): the
+        trials it names are fitted on its command lengths instead of the recorded ones
+        (:func:`huxley_casadi.protocol.with_command_lengths`; docs/design.md §4 says why
+        designed ramps need it). None: the recorded lengths.
     """
 
     WHAT = "identification settings"
@@ -87,6 +92,7 @@ class IdentifySettings(Settings):
     samples_per_step: int = 2
     workers: int = 2
     scheduler: str | None = None
+    command_lengths: str | None = None
 
     # -- checks --------------------------------------------------------------------------
     def validate(self) -> "IdentifySettings":
@@ -110,6 +116,9 @@ class IdentifySettings(Settings):
         if self.refine_solver not in REFINE_SOLVERS:
             raise UserError(f"--refine-solver {self.refine_solver}: expected "
                             f"{' or '.join(REFINE_SOLVERS)}")
+        if self.command_lengths is not None and not Path(self.command_lengths).is_file():
+            raise UserError(f"--command-lengths {self.command_lengths}: no such file (a "
+                            "protocol CSV, e.g. huxley-casadi design's protocol_K.csv)")
         return self
 
     # -- what the procedure applies ------------------------------------------------------
@@ -142,4 +151,6 @@ class IdentifySettings(Settings):
             opts["refine_solver"] = a.refine_solver
         if a.joint_single_pass:
             opts["joint_single_pass"] = True
+        if self.command_lengths is not None:
+            opts["command_lengths"] = str(self.command_lengths)
         return opts

@@ -144,19 +144,24 @@ def main(argv=None) -> int:
         f"(median {tmed / T * 1e3:.1f}); states {r.n_states} (window of {sim.model.N} points + γ + l_CE); "
         f"steps {r.stats['steps']} ({r.stats['newton_extra']} extra Newton iterations in all); "
         f"max residual {r.max_residual / p.F_max:.1e} F_max")
-    # with the time-step control that simulate() applies by default (docs/numerics.md,
-    # "Time step"): its first run adds steps, later runs keep them
-    sim_c = hc.Simulator(tr, atol_force=simulation.ATOL_FORCE, rtol_flux=simulation.RTOL_FLUX)
-    t0 = time.perf_counter()
-    sim_c.run(p)
-    t_first = time.perf_counter() - t0
-    tmin_c, tmed_c, r_c = best_of(lambda: sim_c.run(p), args.repeat)
-    say(f"collocation with simulate()'s time-step control (atol_force "
-        f"{simulation.ATOL_FORCE:g}, rtol_flux {simulation.RTOL_FLUX:g}): "
-        f"{tmin_c / T * 1e3:.1f} ms per simulated s (median {tmed_c / T * 1e3:.1f}); steps "
-        f"{r_c.stats['steps']}; its first run, with the refinement passes: "
-        f"{t_first / T * 1e3:.1f} ms per simulated s; force against the uncontrolled run "
-        f"{np.max(np.abs(r_c.force - r.force)) / p.F_max:.1e} F_max")
+    # with the time-step control and the growth that simulate() applies by default
+    # (docs/numerics.md, "Time step"): its first run finds the steps, later runs keep them
+    for label, spp in (("", simulation.GROWN_SAMPLES), (", not grown", 1)):
+        sim_c = hc.Simulator(tr, atol_force=simulation.ATOL_FORCE, rtol_flux=simulation.RTOL_FLUX,
+                             samples_per_step=spp)
+        t0 = time.perf_counter()
+        sim_c.run(p)
+        t_first = time.perf_counter() - t0
+        tmin_c, tmed_c, r_c = best_of(lambda: sim_c.run(p), args.repeat)
+        say(f"collocation with simulate()'s time-step control{label} (atol_force "
+            f"{simulation.ATOL_FORCE:g}, rtol_flux {simulation.RTOL_FLUX:g}, samples_per_step "
+            f"{spp}): {tmin_c / T * 1e3:.1f} ms per simulated s (median {tmed_c / T * 1e3:.1f}); "
+            f"steps {r_c.stats['steps']}; its first run, finding the steps: "
+            f"{t_first / T * 1e3:.1f} ms per simulated s; force against the uncontrolled run "
+            f"{np.max(np.abs(r_c.force - r.force)) / p.F_max:.1e} F_max")
+    tmin_s, tmed_s, _ = best_of(lambda: hc.simulate(p, tr), args.repeat)
+    say(f"hc.simulate (a one-off: a new Simulator, its first run): {tmin_s / T * 1e3:.1f} ms "
+        f"per simulated s (median {tmed_s / T * 1e3:.1f})")
     # the other layout, side by side: the unrolled straight-line SX step (its code grows
     # with the window; docs/numerics.md, "The plain step in loops")
     sim_u = hc.Simulator(tr, layout="unrolled")

@@ -8,8 +8,9 @@ an isometric train (force–frequency, 150 Hz), the slack-tendon unloading (forc
 −1 mm), the concentric and the eccentric 2-Hz metabolic sinusoid, the fast 4-Hz concentric
 sinusoid (0.25 mm) and the 3-Hz eccentric sinusoid of 0.5 mm (cyclic trials cut to their
 first movement cycle, as the energetics simulates them: energetics.first_cycle). Each is
-run at the default steps (one per sample interval, refined where the simulator refines)
-and with every step cut into 4 (the 4×-finer reference), and with ``--idas`` by IDAS:
+run at the default steps (``simulate``'s: controlled, grown over up to
+``simulation.GROWN_SAMPLES`` sample intervals where the estimate allows) and with the steps
+of every sample interval cut into 4 (the 4×-finer reference), and with ``--idas`` by IDAS:
 
 * force error: max |F − F_ref| / F_max over the samples;
 * J1, J2: relative error of the trial's integral of J1, J2 (the cycle integral of the
@@ -75,9 +76,11 @@ def measure(k: int, idas: bool, options: dict) -> list[dict]:
         t0 = time.perf_counter()
         r, sub = run(p, tr, **options)
         wall = time.perf_counter() - t0
-        # the reference: every step the default took cut into REFINE
-        ref, ref_sub = run(p, tr, substeps=REFINE * sub, **options)
-        steps, ref_steps = int(sub.sum()), int(ref_sub.sum())
+        # the reference: the steps of every sample interval cut into REFINE (a grown step:
+        # each of its intervals), at one step per sample otherwise
+        ref, ref_sub = run(p, tr, substeps=REFINE * sub,
+                           **dict(options, samples_per_step=1))
+        steps, ref_steps = int(r.stats["steps"]), int(ref_sub.sum())
         row = dict(animal=k, kind=label, trial=name, steps=steps, ref_steps=ref_steps,
                    samples=int(tr.t.size - 1),
                    wall=wall,
@@ -135,9 +138,12 @@ def main(argv=None) -> int:
                     help="the simulator's atol_force (a negative value: no control)")
     ap.add_argument("--rtol-flux", type=float, default=simulation.RTOL_FLUX,
                     help="the simulator's rtol_flux (a negative value: no control)")
+    ap.add_argument("--samples-per-step", type=int, default=simulation.GROWN_SAMPLES,
+                    help="the sample intervals a controlled step may grow to (1: none)")
     args = ap.parse_args(argv)
     options = dict(atol_force=None if args.atol_force < 0 else args.atol_force,
-                   rtol_flux=None if args.rtol_flux < 0 else args.rtol_flux)
+                   rtol_flux=None if args.rtol_flux < 0 else args.rtol_flux,
+                   samples_per_step=args.samples_per_step)
     print(f"tolerances: {options}")
     t0 = time.perf_counter()
     rows = []

@@ -18,7 +18,8 @@ the realised s.e. and the error of g2 against the truth are compared with the
 prediction. ``--full-refit`` also refits the designed set by trust-region least squares
 over every dynamic trial and the new ones (the dynamic parameters, the static ones held
 at the before-fit; one warm start), to check the cheap refit. ``--lengths command`` fits
-the new trials on the protocol's command lengths instead of the recorded 12-bit ones.
+the new trials on the protocol's command lengths instead of the recorded 12-bit ones
+(:func:`huxley_casadi.protocol.with_command_lengths`, as ``identify --command-lengths``).
 
 Writes ``results/design_validation/summary.json`` and ``summary.md`` and, per animal,
 the design's files under ``animal_K/``. Prints its timings (noisy on a shared machine).
@@ -141,12 +142,13 @@ def run_animal(k, args):
     c12 = float(__import__("h5py").File(args.data, "r")["provenance"].attrs["c12_factor"])
     virtual_lab.generate(h5, seed=args.seed, animals=[k], trials=["fl_0.00mm"],
                          c12_factor=c12, force=True, progress=False, protocol_file=csv)
-    rec = {tr.name: tr for tr in load_animals(h5)[k].trials}
+    recorded = load_animals(h5)[k].trials
     if args.lengths == "command":
-        # the motor's command (the protocol CSV at the animal's l_MTC,opt) with the
-        # recorded force, instead of the recorded 12-bit position (docs/design.md §4)
-        cmd = {tr.name: tr for tr in protocol.read_protocol_csv(csv, truth.l_mtc_opt)}
-        rec = {n: replace(cmd[n], force=tr.force) if n in cmd else tr for n, tr in rec.items()}
+        # the motor's command (the protocol CSV, placed by the least-squares offset) with
+        # the recorded force, instead of the recorded 12-bit position (docs/design.md §4;
+        # what identify --command-lengths does)
+        recorded, _ = protocol.with_command_lengths(recorded, csv, animal=k)
+    rec = {tr.name: tr for tr in recorded}
     rows = {}
     for name, trs in sets.items():
         r = refit(P, M0, sigma, [rec[tr.name] for tr in trs], NAMES)

@@ -68,7 +68,14 @@ def test_tied_column_matches_central_differences():
     h = 1e-3        # (the force's Newton-tolerance noise, ~1e-8 F_max, over 2h stays small)
     up = P.replace(l_ce_opt=P.l_ce_opt * np.exp(h), l_pee_slack=P.l_pee_slack * np.exp(h))
     dn = P.replace(l_ce_opt=P.l_ce_opt * np.exp(-h), l_pee_slack=P.l_pee_slack * np.exp(-h))
-    fd = (hc.simulate(up, tr).force - hc.simulate(dn, tr).force) / (2 * h)
+
+    def force(q):
+        # the steps of the sensitivity pass (a Simulator without time-step control): a
+        # difference quotient of simulate(), whose steps adapt to each parameter set, is
+        # not that of the same discretisation
+        return hc.Simulator(tr, pulse_width=q.pulse_width).run(q).force
+
+    fd = (force(up) - force(dn)) / (2 * h)
     err = np.abs(S[:, 0] - fd) / np.max(np.abs(fd))
     # (the largest differences, ~0.3 %, sit at the train's end, where the differences
     # straddle a kink; elsewhere they are ~1e-6)
@@ -76,7 +83,7 @@ def test_tied_column_matches_central_differences():
     # without the tie the column would be a different one: l_PEE,0 carries most of it
     up1 = P.replace(l_ce_opt=P.l_ce_opt * np.exp(h))
     dn1 = P.replace(l_ce_opt=P.l_ce_opt * np.exp(-h))
-    untied = (hc.simulate(up1, tr).force - hc.simulate(dn1, tr).force) / (2 * h)
+    untied = (force(up1) - force(dn1)) / (2 * h)
     assert np.max(np.abs(untied - fd)) > 0.5 * np.max(np.abs(fd))
 
 
@@ -197,6 +204,8 @@ def test_design_cli_writes_its_files_and_lab_simulates_the_protocol(tmp_path, ca
     for name in d["recommended"]:
         rec, cand = trials[name], by_name[name].trial
         assert np.array_equal(rec.pulse_times, cand.pulse_times)
+        assert rec.kind == cand.kind == ("ramp" if name.startswith("ramp") else
+                                         "force_frequency")
         assert np.max(np.abs(rec.l_mtc - cand.l_mtc)) < 1e-6      # 12-bit over ±2 mm
         assert rec.force.max() > 0.3 * P.F_max
 

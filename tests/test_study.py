@@ -318,7 +318,9 @@ def test_checks_are_the_data_and_the_model(done, tiny):
         assert p["active_measured"] == pytest.approx(mean(tr, tr.force, wa), rel=1e-12)
         assert p["offset"] == pytest.approx(np.median(tr.l_mtc) - P.l_mtc_opt, abs=1e-12)
     tr = fl[1]
-    F = hc.simulate(P, tr).force
+    # (the checks simulate on the fits' steps: a Simulator without time-step control,
+    # so that the fitted model is compared with the data as the fit saw it)
+    F = hc.Simulator(tr).run(P).force
     wp, wa = static.windows(tr, P.pulse_width)
     assert pts[1]["active_model"] == pytest.approx(mean(tr, F, wa), rel=1e-9)
     assert pts[1]["passive_model"] == pytest.approx(mean(tr, F, wp), rel=1e-9)

@@ -65,9 +65,10 @@ def _head(tr: hc.Trial, t_end: float) -> hc.Trial:
 
 
 def _run(p, tr, substeps=None, **options):
-    """A Simulator's run, with simulate's default time-step tolerances unless given."""
+    """A Simulator's run, with simulate's default time-step tolerances and growth unless
+    given."""
     options = {"atol_force": simulation.ATOL_FORCE, "rtol_flux": simulation.RTOL_FLUX,
-               **options}
+               "samples_per_step": simulation.GROWN_SAMPLES, **options}
     sim = hc.Simulator(tr, **options)
     if substeps is not None:
         sim.backend.set_substeps(substeps)
@@ -75,9 +76,10 @@ def _run(p, tr, substeps=None, **options):
 
 
 def _halving(p, tr, **options):
-    """(result at the default steps, at every one of its steps cut into 4)."""
+    """(result at the default steps, with the steps of every sample interval cut into 4
+    and none grown)."""
     r, sub = _run(p, tr, **options)
-    ref, _ = _run(p, tr, substeps=4 * sub, **options)
+    ref, _ = _run(p, tr, substeps=4 * sub, **dict(options, samples_per_step=1))
     return r, ref
 
 
@@ -234,3 +236,91 @@ def test_layouts_give_the_same_integrals_and_estimates(lab):
         scale = max(np.max(np.abs(b)), 1e-300)
         tol = 1e-10 if key.startswith("err") else 1e-12
         assert np.max(np.abs(a - b)) <= tol * scale + 1e-300, key
+
+
+def test_grouping_of_intervals_into_steps():
+    """``plan.group_intervals``, which both multi-sample mechanisms group with: from the
+    left, at most k intervals, m³ × the largest ratio below the safety, the drift bound,
+    and never across a base point that may not be joined."""
+    from huxley_casadi.simulation.plan import group_intervals
+
+    ratio = np.array([0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0])
+    drift = np.zeros(7)
+    joinable = np.ones(8, dtype=bool)
+    joined = group_intervals(joinable, 3, drift, 1.0, ratio, 0.5)
+    assert joined.tolist() == [False, True, True, False, False, False, True, False]
+    joinable[2] = False
+    assert group_intervals(joinable, 3, drift, 1.0, ratio, 0.5).tolist() == [
+        False, True, False, True, False, False, True, False]
+    drift[:] = 0.3              # two intervals move 0.6, three 0.9 > 0.7
+    assert group_intervals(np.ones(8, dtype=bool), 3, drift, 0.7).tolist() == [
+        False, True, False, True, False, True, False, False]
+
+
+def test_steps_grow_where_the_estimate_allows(lab):
+    """Animal 6's isometric train: the controlled run joins the sample intervals of the
+    rest before the train and of the relaxation after it into steps of up to
+    GROWN_SAMPLES intervals (measured: 2100 steps without growth, ≈ 750 with), and what
+    it reports at the samples inside them is the model's: γ exact (Eqn 6) as in the run
+    without growth, the powers their Eqns 11–13 of the reported rates, the cumulative
+    integrals non-decreasing, the force within 2e-5 F_max of the run without growth. A
+    re-run keeps the steps and repeats the numbers."""
+    p = lab[6][0]
+    tr = _trial(lab, 6, "ff_150Hz", cut=False)
+    sim = hc.Simulator(tr, atol_force=simulation.ATOL_FORCE, rtol_flux=simulation.RTOL_FLUX,
+                       samples_per_step=simulation.GROWN_SAMPLES)
+    r = sim.run(p)
+    r1, _ = _run(p, tr, samples_per_step=1)
+    samples = tr.t.size - 1
+    assert r1.stats["steps"] >= samples and r.stats["steps"] < 0.6 * samples
+    spans = np.diff(sim.backend.step_points)
+    assert spans.max() == simulation.GROWN_SAMPLES and np.all(spans >= 1)
+    np.testing.assert_allclose(r.gamma, r1.gamma, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.p_act, p.c3 * r.gamma, rtol=1e-12)
+    np.testing.assert_allclose(r.p_cb, p.c1 * r.j1 + p.c2 * r.j2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r.p_tot, r.p_cb + r.p_act, rtol=1e-12)
+    for key in ("int_j1", "int_j2", "int_gamma"):
+        assert np.all(np.diff(getattr(r, key)) >= 0), key
+    assert np.max(np.abs(r.force - r1.force)) / p.F_max <= 2e-5
+    again = sim.run(p)
+    assert again.stats["steps"] == r.stats["steps"]
+    np.testing.assert_array_equal(again.force, r.force)
+    np.testing.assert_array_equal(again.int_j1, r.int_j1)
+
+
+def test_grown_steps_that_miss_the_tolerance_are_split(lab, monkeypatch):
+    """Grown without the prediction (every joinable interval joined, up to 4, whatever its
+    estimate and drift), the steps whose own estimate, inner samples or drift miss their
+    bounds are split into their sample intervals for good, and the run still meets the
+    targets against 4×-finer steps (animal 6's 4-Hz sinusoid)."""
+    from huxley_casadi.simulation import control, plan
+
+    def everything(joinable, k, drift, max_drift, ratio=None, safety=np.inf):
+        return plan.group_intervals(joinable, k, 0 * drift, max_drift)
+
+    monkeypatch.setattr(control, "group_intervals", everything)
+    p = lab[6][0]
+    tr = _trial(lab, 6, "sin_0.25mm_4Hz_con")
+    sim = hc.Simulator(tr, atol_force=simulation.ATOL_FORCE, rtol_flux=simulation.RTOL_FLUX,
+                       samples_per_step=4)
+    r = sim.run(p)
+    assert sim.backend.no_join.sum() > 50
+    ref, _ = _run(p, tr, substeps=4 * sim.substeps, samples_per_step=1)
+    assert np.max(np.abs(r.force - ref.force)) / p.F_max <= 5e-5
+    for key in ("int_j1", "int_j2"):
+        assert abs(getattr(r, key)[-1] / getattr(ref, key)[-1] - 1) <= 2e-3, key
+
+
+def test_sensitivities_after_a_grown_run(lab):
+    """A controlled simulator whose plain run grew its steps still gives the sensitivity
+    passes their steps of one sample and their own multi-sample plan, checked against
+    that run: the force there within MERGE_FORCE_TOL of it (measured 1.8e-4 F_max)."""
+    p = lab[6][0]
+    tr = _trial(lab, 6, "met_0.25mm_2Hz_ecc")
+    sim = hc.Simulator(tr, atol_force=simulation.ATOL_FORCE, rtol_flux=simulation.RTOL_FLUX,
+                       samples_per_step=2)
+    r = sim.run(p)
+    assert r.stats["steps"] < tr.t.size - 1
+    F, dF = sim.sensitivities(p, ("g2",))
+    assert F.shape == r.force.shape and dF.shape == (F.size, 1)
+    assert np.max(np.abs(F - r.force)) / p.F_max <= simulation.MERGE_FORCE_TOL

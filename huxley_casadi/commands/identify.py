@@ -80,6 +80,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "docs/numerics.md; default: %(default)s)")
     p.add_argument("--max-iter", type=int, default=d.max_iter,
                    help="IPOPT iteration limit per start (default: 100)")
+    p.add_argument("--command-lengths", default=d.command_lengths, metavar="PROTOCOL.csv",
+                   help="fit the trials this protocol CSV names (e.g. huxley-casadi design's "
+                        "protocol_K.csv, recorded with lab --protocol) on its command lengths "
+                        "instead of the recorded, smoothed ones, placed by the one offset "
+                        "that matches the recorded lengths best (docs/design.md §4: designed "
+                        "ramps need lengths better than a µm)"),
     p.add_argument("--fresh", action="store_true",
                    help="ignore (and overwrite) an existing checkpoint")
     add_quiet(p, "no progress display")
@@ -90,7 +96,8 @@ def register(subparsers) -> None:
         "identify", help="identify one animal's static and dynamic parameters",
         description="Fit the static parameters (F_max [N], l_ce_opt [m], l_see_slack [m], "
                     "eps_pee) to the force-length trials and the dynamic ones (f1, g2, g3 [1/s], "
-                    "tau_act, tau_deact [s], kappa) to the sinusoid and force-frequency trials "
+                    "tau_act, tau_deact [s], kappa) to the sinusoid, force-frequency and ramp "
+                    "trials "
                     "(RMSE_rel, docs/model.md Eqn 14) as IPOPT problems, multi-start, "
                     "alternating the two stages, then all of them jointly. Shows progress; "
                     "writes a checkpoint after every start (rerun to resume; Ctrl-C keeps "
@@ -106,7 +113,8 @@ def settings_from(args) -> IdentifySettings:
         max_rounds=args.max_rounds, static_rtol=args.static_rtol, max_iter=args.max_iter,
         free_F_max=not args.fixed_fmax, joint=args.joint, joint_dxi=args.joint_dxi,
         refine_solver=args.refine_solver, joint_single_pass=args.joint_single_pass,
-        samples_per_step=args.samples_per_step, workers=args.workers, scheduler=args.scheduler)
+        samples_per_step=args.samples_per_step, workers=args.workers, scheduler=args.scheduler,
+        command_lengths=args.command_lengths)
 
 
 def run(args) -> int:

@@ -13,19 +13,21 @@ Three families (docs/design.md says why each, and what the model's validity allo
   first shortens unloaded to take up the slack (Edman's slack test), a phase in which the
   force balance rests on the regularising spring alone and whose model validity no data
   test (docs/design.md §5: the most informative trial about g2 there is);
-* ``ramp`` — isovelocity ramps during a tetanus (:func:`~huxley_casadi.protocol.ramp_trial`),
-  which the shipped protocol does not use: shortening or lengthening by a distance at a
-  constant speed, with smooth (raised-cosine) speed-up and slow-down. A ramp holds the CE
-  at one velocity for tens of ms, where a sinusoid sweeps through it; shortening drags
-  attached bridges to x < 0, where the detachment rate is g2 (docs/model.md §5). Ramps
-  whose steady force (docs/model.md §5, :func:`huxley_casadi.force_velocity`) at the
-  ramp's CE velocity falls below ``min_force`` × F_max are left out: near zero force the
-  series elastic element goes slack, where the model's one-sided spring makes the force
-  balance of Eqn 2 degenerate and a measured force says little. Ramps whose steady
-  bond-length distribution reaches the edge of the simulation's bond-length window
-  (attached fraction above ``max_edge_fraction`` beyond ``x_lo + 0.5`` or ``x_hi − 0.5``,
-  docs/model.md §5 "The grid") are left out too: fast lengthening drags bridges past
-  x = 5 h, where the simulated force would miss them.
+* ``ramp`` — isovelocity ramps during a tetanus
+  (:func:`~huxley_casadi.protocol.ramp_trial`), which the shipped protocol does not use
+  (trial kind ``ramp``, which the dynamic fit uses like the sinusoids): shortening or
+  lengthening by a distance at a constant speed, with smooth (raised-cosine) speed-up and
+  slow-down. A ramp holds the CE at one velocity for tens of ms, where a sinusoid sweeps
+  through it; shortening drags attached bridges to x < 0, where the detachment rate is g2
+  (docs/model.md §5). Ramps whose steady force (docs/model.md §5,
+  :func:`huxley_casadi.force_velocity`) at the ramp's CE velocity falls below
+  ``min_force`` × F_max are left out: near zero force the series elastic element goes
+  slack, where the model's one-sided spring makes the force balance of Eqn 2 degenerate
+  and a measured force says little. Ramps whose steady bond-length distribution reaches
+  the edge of the simulation's bond-length window (attached fraction above
+  ``max_edge_fraction`` beyond ``x_lo + 0.5`` or ``x_hi − 0.5``, docs/model.md §5 "The
+  grid") are left out too: fast lengthening drags bridges past x = 5 h, where the
+  simulated force would miss them.
 
 Every candidate's pulses lie on the 2-kHz sample grid (a stimulator triggered by the
 acquisition does that; it also makes the protocol CSV's stimulus channel exact). The
@@ -204,7 +206,7 @@ def _ramps(P: Parameters, s: CandidateSettings) -> list[Candidate]:
             continue
         name = f"ramp_{direction}_{d:.2f}mm_{v:g}mm_s_{int(r)}Hz"
         # centred on l_MTC,opt: from +d/2 to −d/2 when shortening
-        tr = protocol.ramp_trial(P, name, "unknown", -sign * 0.5 * d * 1e-3, sign * d * 1e-3,
+        tr = protocol.ramp_trial(P, name, "ramp", -sign * 0.5 * d * 1e-3, sign * d * 1e-3,
                                  v * 1e-3, r, rise=s.ramp_rise)
         out.append(Candidate(name, "ramp", dict(direction=direction, distance_mm=d,
                                                 speed_mm_s=v, rate_hz=r,

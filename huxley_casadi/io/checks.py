@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..trial import KINDS, L_MAX, L_MIN
+from ..trial import DYNAMIC_KINDS, KINDS, L_MAX, L_MIN
 from .animal import RawAnimal, RawTrial, animal_id, to_trial
 from .format import (ANIMAL_ATTRS, DATASETS, DT_IRREGULAR, DT_MAX, FIBRE_RANGE,
                      FORCE_FACTOR_MAX, MASS_RANGE, NON_SI, PHASES, DENSITY, SI_ALIASES,
@@ -134,9 +134,10 @@ def check_animal(raw: RawAnimal, report: Report) -> None:
     if "force_length" not in kinds:
         report.error(src, a, None, "kind", "no force_length trials: the static fit "
                                            "(docs/model.md §8.1) needs them")
-    if "force_frequency" not in kinds and "sinusoid" not in kinds:
-        report.warning(src, a, None, "kind", "no force_frequency or sinusoid trials: the "
-                                             "dynamic fit (docs/model.md §8.2) is not possible")
+    if not any(k in kinds for k in DYNAMIC_KINDS):
+        report.warning(src, a, None, "kind", f"no {', '.join(DYNAMIC_KINDS[:-1])} or "
+                                             f"{DYNAMIC_KINDS[-1]} trials: the dynamic fit "
+                                             f"(docs/model.md §8.2) is not possible")
 
 
 def check_animals(raws: list[RawAnimal], report: Report) -> None:
@@ -274,7 +275,7 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
             err("pulse_times", f"{out} pulse(s) outside the trial: pulses span "
                                f"[{pt.min():.6g}, {pt.max():.6g}] s, the trial "
                                f"[{t[0]:.6g}, {t[-1]:.6g}] s")
-        if pt.size == 0 and kind in ("force_length", "force_frequency", "sinusoid", "metabolic"):
+        if pt.size == 0 and kind in ("force_length", "metabolic") + DYNAMIC_KINDS:
             warn("pulse_times", f"no stimulus pulses in a {kind} trial")
 
     # -- condition attributes ----------------------------------------------------------------
@@ -322,6 +323,8 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
                     k, f"condition attribute {k!r} is missing"
                        + (" (needed for the first cycle, docs/model.md §7)" if k == "frequency"
                           else ""))
+    if kind == "ramp":
+        _check_ramp(raw, l if l_ok else None, err, warn)
     f = raw.attrs.get("frequency")
     if _finite(f) and not 0 < float(f) <= RATE_MAX:
         err("frequency", f"movement frequency {float(f):g} Hz is not plausible")
@@ -350,6 +353,27 @@ def check_trial(raw: RawTrial, animal: str, report: Report, *, f_est: float | No
             msg = str(e)
             prefix = f"trial {n!r}: "
             err(None, msg[len(prefix):] if msg.startswith(prefix) else msg)
+
+
+def _check_ramp(raw: RawTrial, l: np.ndarray | None, err, warn) -> None:
+    """A ramp's conditions (``protocol.ramp_trial``): ``distance`` [m] and ``speed``
+    [m s⁻¹] present (a warning: the fit does not need them, a reader of the file does),
+    the distance the recorded length change (within 0.8–1.25 × it, as an amplitude) and
+    the speed positive."""
+    for k in ("distance", "speed"):
+        if k not in raw.attrs:
+            warn(k, f"condition attribute {k!r} is missing")
+        elif not _finite(raw.attrs[k]):
+            err(k, f"{k} = {describe(raw.attrs[k])} is not a finite number")
+    v = raw.attrs.get("speed")
+    if _finite(v) and not float(v) > 0:
+        err("speed", f"ramp speed {float(v):g} m/s must be > 0")
+    d = raw.attrs.get("distance")
+    if _finite(d) and l is not None:
+        span = float(l.max() - l.min())
+        if not 0.8 * span <= abs(float(d)) <= 1.25 * span:
+            warn("distance", f"distance {abs(float(d)):.4g} m does not match the recorded "
+                             f"length change ({span:.4g} m)")
 
 
 def _check_cycle(raw: RawTrial, kind, t: np.ndarray, err, warn) -> None:

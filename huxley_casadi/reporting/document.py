@@ -153,7 +153,7 @@ def _in_brief(r: Results) -> list[str]:
     lines = [f"Fitted: the model's static parameters (F_max, l_CE,opt, l_SEE,0, ε_PEE) of "
              f"{n} animal{'s' if n > 1 else ''} to their isometric force–length trials, then "
              f"its dynamic parameters (f1, g2, g3, τ_act, τ_deact, κ) to their sinusoid and "
-             f"force–frequency trials"
+             f"force–frequency trials (and ramps, where recorded)"
              + (", then the energy costs c1–c3 to the metabolic trials." if ens else ".")]
     how = (f"How well: the dynamic fits reproduce the measured force to RMSE_rel "
            f"{pm(*mean_sd(d.get('rmse_rel') for d in ids))} % of F_max (mean ± s.d. over the "
@@ -268,7 +268,7 @@ def _dynamic(b: _Report) -> None:
     if r.identification:
         b.table(tb.table3(r), "Dynamic parameters per animal (docs/model.md §8 step 2) beside "
                 "the article's values; RMSE_rel of Eqn 14 over the sinusoid and "
-                "force–frequency trials.", "table3_dynamic.csv", tb.TABLE3_CSV_HEADER)
+                "force–frequency trials (and ramps, where recorded).", "table3_dynamic.csv", tb.TABLE3_CSV_HEADER)
         b.add(H(3, "Starts"))
         b.table(tb.starts_table(r), "Each dynamic start: how its solver stopped (accepted "
                 "and flagged: stopped before the convergence test, the result is used), "

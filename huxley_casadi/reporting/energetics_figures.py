@@ -75,8 +75,14 @@ def _trapz(y, t) -> float:
 
 def trial_title(tr: Trial) -> str:
     """A trial in words: ``isometric, 30-Hz stimulation``, ``concentric sinusoid,
-    0.25 mm, 2 Hz``, ``metabolic, eccentric, 0.25 mm, 2 Hz, blebbistatin``."""
+    0.25 mm, 2 Hz``, ``metabolic, eccentric, 0.25 mm, 2 Hz, blebbistatin``,
+    ``shortening ramp, 1 mm, 40 mm/s``."""
     m = tr.meta
+    bleb = ", blebbistatin" if tr.blebbistatin else ""
+    if tr.kind == "ramp" and m.get("distance") is not None and m.get("speed") is not None:
+        d = float(m["distance"])
+        return (f"{'shortening' if d < 0 else 'lengthening'} ramp, {abs(d) * 1e3:g} mm, "
+                f"{float(m['speed']) * 1e3:g} mm/s{bleb}")
     if tr.kind == "force_frequency" or (np.ptp(tr.l_mtc) < 1e-6 and m.get("pulse_rate")):
         return f"isometric, {float(m.get('pulse_rate', 0)):g}-Hz stimulation"
     phase = {"con": "concentric", "ecc": "eccentric"}.get(m.get("phase"), m.get("phase") or "")
@@ -87,7 +93,6 @@ def trial_title(tr: Trial) -> str:
         parts.append(f"{float(m['frequency']):g} Hz")
     head = {"sinusoid": f"{phase} sinusoid", "metabolic": f"metabolic, {phase}"}.get(
         tr.kind, f"{tr.kind} {phase}".strip())
-    bleb = ", blebbistatin" if tr.blebbistatin else ""
     return ", ".join([head] + parts) + bleb
 
 

@@ -15,8 +15,9 @@ The integration grid is the sample times plus every stimulus edge; outputs are r
 on the sample times (:mod:`.result`). Initial state: the bundle at rest (docs/model.md
 §6), computed by a rootfinder on the passive force balance.
 """
-from .collocation_backend import (ATOL_FORCE, DIVERGED, MAX_PASSES, MAX_SUBSTEPS, RTOL_FLUX,
-                                  CollocationBackend, substep_grid)
+from .collocation_backend import (DIVERGED, MAX_PASSES, MAX_SUBSTEPS, CollocationBackend,
+                                  substep_grid)
+from .control import ATOL_FORCE, GROWN_SAMPLES, RTOL_FLUX
 from .idas_backend import IdasBackend, ce_length_bounds
 from .plan import MAX_DRIFT, MERGE_FORCE_TOL, MergePlan
 from .result import EDGE_TOL, RESIDUAL_TOL, SimulationError, SimulationResult
@@ -27,7 +28,8 @@ from .steps import (_Buffered, _compiled_sens_step, _compiled_step,  # noqa: F40
                     _run_chunked, _sens_step, _sens_trajectory, _stepper, _trajectory)
 
 __all__ = [
-    "ATOL_FORCE", "RTOL_FLUX", "CHORD_ITERATIONS", "DEFAULT_STEP_LAYOUT", "DIVERGED", "EDGE_TOL", "MAX_DRIFT",
+    "ATOL_FORCE", "RTOL_FLUX", "CHORD_ITERATIONS", "DEFAULT_STEP_LAYOUT", "DIVERGED", "EDGE_TOL",
+    "GROWN_SAMPLES", "MAX_DRIFT",
     "MAX_PASSES", "MAX_SUBSTEPS", "MERGE_FORCE_TOL", "METHODS", "NEWTON_ITERATIONS",
     "RESIDUAL_TOL", "STEP_LAYOUTS", "CollocationBackend", "IdasBackend", "MergePlan",
     "SimulationError", "SimulationResult", "Simulator", "ce_length_bounds", "precompile",

@@ -22,11 +22,17 @@ def cumulative_rows(increments: np.ndarray, p: np.ndarray) -> np.ndarray:
     """The :data:`CUMULATIVE` rows on the integration grid (a first column of zeros at its
     start) from the per-interval integrals ``increments`` (rows int_j1, int_j2, int_gamma,
     n_lost; one column per interval) and the parameter vector ``p``."""
-    names = Parameters.NAMES
-    c1, c2, c3 = (p[names.index(c)] for c in ("c1", "c2", "c3"))
     inc = np.asarray(increments, dtype=float)
     cum = np.concatenate([np.zeros((inc.shape[0], 1)), np.cumsum(inc, axis=1)], axis=1)
-    return np.vstack([cum, c1 * cum[0] + c2 * cum[1], c3 * cum[2]])
+    return np.vstack([cum, energy_rows(cum, p)])
+
+
+def energy_rows(cum: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """e_cb = c1 ∫J1 + c2 ∫J2 and e_act = c3 ∫γ (Eqns 11–12) from the cumulative rows
+    int_j1, int_j2, int_gamma (the first three of ``cum``) and the parameter vector."""
+    names = Parameters.NAMES
+    c1, c2, c3 = (p[names.index(c)] for c in ("c1", "c2", "c3"))
+    return np.vstack([c1 * cum[0] + c2 * cum[1], c3 * cum[2]])
 
 
 class Backend:

@@ -17,8 +17,10 @@ from ..grid import BondGrid
 from ..model import HuxleyModel
 from ..parameters import Parameters
 from ..trial import Trial
+from . import control as ctl
 from .base import Backend, cumulative_rows
-from .plan import MAX_DRIFT, MergePlan, force_rows
+from .control import ATOL_FORCE, RTOL_FLUX, STEP_DRIFT
+from .plan import MAX_DRIFT, MergePlan, force_rows, step_cubic
 from .result import RESIDUAL_TOL, SimulationError
 from .steps import (CHORD_ITERATIONS, NEWTON_ITERATIONS, _run_chunked, _sens_trajectory,
                     _stepper, _trajectory)
@@ -28,21 +30,6 @@ from .steps import (CHORD_ITERATIONS, NEWTON_ITERATIONS, _run_chunked, _sens_tra
 DIVERGED = 1e-5
 MAX_PASSES = 8
 MAX_SUBSTEPS = 512
-#: the tolerances of the time step that ``simulate`` applies by default (a ``Simulator``
-#: applies none unless given them; docs/numerics.md, "Time step"): a step whose local
-#: error estimate (collocation.local_error) of the CE force exceeds ATOL_FORCE [F_max], or
-#: of the attached mass exceeds RTOL_FLUX × the trial's mean detachment flux × the step
-#: (so that the estimates summed over a trial stay within RTOL_FLUX of its detachment
-#: integrals), is cut into (estimate / tolerance)^{1/3} steps (the estimate is O(dt³))
-ATOL_FORCE = 2e-4
-RTOL_FLUX = 0.2
-#: a step in which the material points move farther than this [h] is cut (2σ: the rate
-#: functions' smoothed kinks are crossed in more than one step). The local error estimate
-#: does not see the error of an unloaded CE sweeping its bridges past the kinks behind a
-#: slack SEE, which shows only once the SEE takes up force again (animal 5's force–length
-#: trial at −1 mm: 7.9e-5 F_max against 4× finer steps with 4σ, 3.7e-5 with 2σ); the
-#: multi-sample merge keeps its own bound (plan.MAX_DRIFT)
-STEP_DRIFT = 0.1
 
 
 def substep_grid(g: np.ndarray, substeps: np.ndarray) -> np.ndarray:
@@ -102,17 +89,21 @@ class CollocationBackend(Backend):
         self.settled = False
         # the time step's accuracy control is applied at the first plain run only (_run)
         self.controlled = False
+        # base points where a grown step had to be split: never inside a step again
+        self.no_join = np.zeros(self.base_grid.size, dtype=bool)
         self.set_substeps(np.ones(self.base_grid.size - 1, dtype=int))
 
     def adaptive_state(self) -> tuple:
-        """What :meth:`reset` forgets (substeps, settled, plan, controlled), for
+        """What :meth:`reset` forgets (substeps, joined, settled, plan, controlled), for
         :meth:`set_adaptive_state`; later runs do not change it."""
-        return (self.substeps, self.settled, _copy_plan(self.plan), self.controlled)
+        return (self.substeps, self.joined, self.no_join, self.settled,
+                _copy_plan(self.plan), self.controlled)
 
     def set_adaptive_state(self, state: tuple):
-        substeps, self.settled, plan, self.controlled = state
+        substeps, joined, no_join, self.settled, plan, self.controlled = state
         self.plan = _copy_plan(plan)
-        self.set_substeps(substeps)
+        self.no_join = no_join.copy()
+        self.set_substeps(substeps, joined)
 
     # -- steppers and the time grid -----------------------------------------------------
     def _get_stepper(self, newton: str) -> RadauStepper:
@@ -134,8 +125,14 @@ class CollocationBackend(Backend):
             return [self.stepper]
         return [self.stepper, self._get_stepper("rootfinder")]
 
-    def set_substeps(self, substeps: np.ndarray):
-        """Integrate base interval i in ``substeps[i]`` equal steps (outputs unchanged)."""
+    def set_substeps(self, substeps: np.ndarray, joined: np.ndarray | None = None):
+        """Integrate base interval i in ``substeps[i]`` equal steps and, in plain runs,
+        join the two intervals at every base point ``joined`` (where both are one step)
+        into one step; the outputs stay on every point of :attr:`grid`.
+
+        ``Ustep``: the inputs of one step per interval of :attr:`grid` (what the
+        sensitivity passes and the symbolic outputs step on); ``step_points``: the points
+        of :attr:`grid` where the plain runs' steps end, and ``Uplain`` their inputs."""
         self.substeps = np.asarray(substeps, dtype=int)
         self.grid = substep_grid(self.base_grid, self.substeps)
         starts = np.concatenate([[0], np.cumsum(self.substeps)])
@@ -144,15 +141,37 @@ class CollocationBackend(Backend):
         Ustep = self.U.copy()
         Ustep[2] = np.diff(self.grid)   # (stim, xb, dt, a0..a3)
         self.Ustep = Ustep
+        B = self.substeps.size
+        j = np.zeros(B + 1, dtype=bool) if joined is None else np.array(joined, dtype=bool)
+        one = self.substeps == 1
+        j[1:B] &= one[1:] & one[:-1]
+        j[0] = j[B] = False
+        self.joined = j
+        keep = np.ones(self.grid.size, dtype=bool)
+        keep[starts[j]] = False
+        self.step_points = np.flatnonzero(keep)
+        if not j.any():
+            self.Uplain = self.Ustep
+            return
+        sg = self.grid[self.step_points]
+        U = self.trial.interval_inputs(sg, self.pulse_width)
+        U[2] = np.diff(sg)
+        grown = np.diff(self.step_points) > 1
+        U[3:7, grown] = step_cubic(self.trial.length_spline, sg[:-1][grown], U[2, grown])
+        self.Uplain = U
 
     def _refinement(self, z_end: np.ndarray, Y: np.ndarray, z0: float, stepper,
-                    params, control: bool = False) -> np.ndarray | None:
-        """New substeps where a step moved the material points farther than
-        :data:`MAX_DRIFT` (the rates are not resolved), Newton did not converge or the
-        window lagged; None when every step is fine. ``z_end``: l̃_CE at the end of every
-        step, ``Y`` the step outputs. With ``control``, also where the local error estimate
-        exceeds its tolerance (:meth:`_error_ratio`) or the points moved farther than
-        :data:`STEP_DRIFT`."""
+                    params, control: bool = False, y0: np.ndarray | None = None):
+        """The next layout (substeps, joined) where a step moved the material points
+        farther than :data:`MAX_DRIFT` (the rates are not resolved), Newton did not
+        converge or the window lagged; None when every step is fine. ``z_end``: l̃_CE at
+        the end of every step, ``Y`` the step outputs. With ``control``, also where the
+        local error estimate exceeds its tolerance (:func:`.control.error_ratio`), the
+        points moved farther than :data:`STEP_DRIFT` or, in a grown step, farther than
+        :func:`.control.grown_drift` allows or the samples inside are not resolved
+        (:func:`.control.inner_ratio`; ``y0``: the outputs at the trial's start). A grown
+        step that fails any of these is split into its sample intervals for good
+        (``no_join``); an interval of one step is cut into substeps."""
         names = stepper.output_names
         z = np.concatenate([[z0], z_end])
         drift = np.abs(np.diff(z)) * params.s_opt / (2 * params.h)      # units of h
@@ -161,8 +180,15 @@ class CollocationBackend(Backend):
         # a diverged Newton (not one converging slowly at a kink) or a lagging window: the
         # step is too long for the motion
         failed = ~(nres <= DIVERGED) | ~(lag <= stepper.band)
-        error = self._error_ratio(Y, names) if control else np.zeros(Y.shape[1])
+        error = ctl.error_ratio(self, Y, names) if control else np.zeros(Y.shape[1])
+        if control and self.joined.any():
+            error = np.maximum(error, ctl.inner_ratio(self, Y, names, y0, params))
         bound = STEP_DRIFT if control else MAX_DRIFT
+        pts = self.step_points
+        span = np.diff(pts)                  # grid intervals (= base intervals) per step
+        if control and (span > 1).any():
+            bound = np.where(span > 1, np.minimum(bound, ctl.grown_drift(self, Y, names, y0,
+                                                                         params)), bound)
         bad = failed | (drift > bound) | (error > 1)
         if not bad.any():
             return None
@@ -172,28 +198,27 @@ class CollocationBackend(Backend):
         factor = np.where(failed, 4, np.ceil(np.nan_to_num(
             np.maximum(drift / bound, np.cbrt(error)), nan=4.0, posinf=4.0)))
         factor = np.where(bad, np.maximum(factor, 2), 1)
-        base_of = np.repeat(np.arange(self.substeps.size), self.substeps)
+        base_of = np.repeat(np.arange(self.substeps.size), self.substeps)[pts[:-1]]
+        joined = self.joined.copy()
+        for j in np.flatnonzero(bad & (span > 1)):     # grown steps: split
+            inner = np.arange(base_of[j] + 1, base_of[j] + span[j])
+            joined[inner] = False
+            self.no_join[inner] = True
+        single = bad & (span == 1)
         need = np.ones(self.substeps.size)
-        np.maximum.at(need, base_of, factor)
+        np.maximum.at(need, base_of[single], factor[single])
         new = np.minimum(self.substeps * need.astype(int), MAX_SUBSTEPS)
-        return None if np.array_equal(new, self.substeps) else new
+        if np.array_equal(new, self.substeps) and np.array_equal(joined, self.joined):
+            return None
+        return new, joined
 
-    def _error_ratio(self, Y: np.ndarray, names) -> np.ndarray:
-        """Per step, the local error estimate over its tolerance (the larger of force and
-        attached mass, :data:`ATOL_FORCE`, :data:`RTOL_FLUX`); zeros for a stepper without
-        the estimate (the force-output steps) or without tolerances."""
-        ratio = np.zeros(Y.shape[1])
-        if "err_force" not in names:
-            return ratio
-        if self.atol_force is not None:
-            ratio = np.maximum(ratio, Y[names.index("err_force")] / self.atol_force)
-        if self.rtol_flux is not None:
-            dt = np.diff(self.grid)
-            flux = Y[names.index("int_j1")] + Y[names.index("int_j2")]
-            mean = np.sum(flux) / np.sum(dt)
-            if mean > 0:
-                ratio = np.maximum(ratio, Y[names.index("err_mass")] / (self.rtol_flux * mean * dt))
-        return np.nan_to_num(ratio, nan=0.0, posinf=0.0)
+    @staticmethod
+    def _converged(Y: np.ndarray, stepper) -> bool:
+        """Whether every step of a run converged (Newton residual at most
+        :data:`DIVERGED`, the window not lagging)."""
+        names = stepper.output_names
+        return bool(np.all(Y[names.index("newton_res")] <= DIVERGED)
+                    and np.all(Y[names.index("lag")] <= stepper.band))
 
     # -- plain runs ---------------------------------------------------------------------
     @property
@@ -221,54 +246,66 @@ class CollocationBackend(Backend):
     def _run(self, params, z0, g0, p, control: bool = False):
         """Fast stepper with adaptive substeps; the robust stepper if that fails.
 
-        ``control``: refine for the time step's accuracy too (:meth:`_refinement`). It is
-        applied at the first plain run of a backend (after :meth:`reset`) and the steps it
-        adds are kept, so that a simulator re-run at other parameter values computes on
-        the same steps (its numbers are a function of the parameters and of its first
-        run; a fit's starts reset their simulators). Every run reports the largest ratio
-        of its error estimate to the tolerance (``stats["time_error"]``). The nominal run
-        of the sensitivity passes (fitting) does not apply it: there only the force
-        counts, and the multi-sample merge needs steps of one sample (docs/numerics.md,
-        "Time step")."""
+        ``control``: refine for the time step's accuracy too (:meth:`_refinement`) and,
+        with ``samples_per_step`` > 1, grow the steps where the estimate of the run on one
+        step per sample allows (:func:`.control.grown_layout`). It is applied at the first
+        plain run of a backend (after :meth:`reset`) and the layout it finds
+        is kept, so that a simulator re-run at other parameter values computes on the
+        same steps (its numbers are a function of the parameters and of its first run; a
+        fit's starts reset their simulators). Every run reports the largest ratio of its
+        error estimate to the tolerance (``stats["time_error"]``). The nominal run of the
+        sensitivity passes (fitting) does not apply it: there only the force counts, and
+        the multi-sample merge of those passes needs steps of one sample
+        (docs/numerics.md, "Time step")."""
         stats: dict = {"newton": self.stepper.newton}
         X0 = self.stepper.initial_state(z0, g0, params)
+        y0 = np.asarray(self.model.output_function(
+            np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[self.model.N + 2],
+            p)).ravel()
         tiers = self._tiers()
         # always from the fast tier: that a trial needed the robust one at some parameter
         # values (a fit's far start) says nothing of the next ones, and the robust tier
         # runs in CasADi's virtual machine, which a fit would then pay at every evaluation
         # (and for finite-difference gradients: it has no compiled sensitivities)
+        grow = control
         for stepper in tiers:
             if not stepper.accepts(params):
                 stats["fallback"] = "sigma or x_split differ from the pruned stepper's"
                 continue
+            names = stepper.output_names
             for attempt in range(MAX_PASSES + 1):
                 jit = self.jit and stepper.newton == "unrolled"
-                Y, z_end = _run_chunked(lambda n: _trajectory(stepper, n, jit), X0, self.Ustep,
+                Y, z_end = _run_chunked(lambda n: _trajectory(stepper, n, jit), X0, self.Uplain,
                                         p, self.model.N + 1)
-                new = (self._refinement(z_end, Y, z0, stepper, params, control)
+                new = (self._refinement(z_end, Y, z0, stepper, params, control, y0)
                        if attempt < MAX_PASSES
                        else None)
+                if grow and attempt < MAX_PASSES and self._converged(Y, stepper):
+                    # grown in the same pass as the first refinement, from the same run
+                    # (one whose every step converged: after a failure the states are
+                    # garbage, and so are the estimates)
+                    grown = ctl.grown_layout(self, Y, z_end, z0, y0, names, params,
+                                             self.substeps if new is None else new[0])
+                    new, grow = grown or new, False
                 if new is None:
                     break
-                self.set_substeps(new)
-            names = stepper.output_names
+                self.set_substeps(*new)
             nres = Y[names.index("newton_res")]
             if np.all(nres <= RESIDUAL_TOL) and np.all(Y[names.index("lag")] <= stepper.band):
                 stats["newton"] = stepper.newton
                 stats["iterations"] = (stepper.iterations, stepper.chord)
                 stats["newton_extra"] = int(np.sum(Y[names.index("newton_extra")]))
-                stats["time_error"] = float(np.max(self._error_ratio(Y, names), initial=0.0))
+                stats["time_error"] = float(np.max(ctl.error_ratio(self, Y, names),
+                                                   initial=0.0))
                 self.settled = stepper is tiers[0]
                 break
             stats["fallback"] = (f"Newton residual {np.nanmax(nres):.3g} after "
-                                 f"{int(self.substeps.sum())} steps")
-        stats["steps"] = int(self.grid.size - 1)
-        y0 = np.asarray(self.model.output_function(
-            np.concatenate([X0[: self.model.N], [g0]]), z0, self.U[3, 0], X0[self.model.N + 2], p)).ravel()
+                                 f"{int(self.step_points.size - 1)} steps")
+        stats["steps"] = int(self.step_points.size - 1)
         inc = Y[[names.index(v) for v in STEP_INTEGRALS]]
         Y = np.vstack([np.column_stack([y0, Y[: len(HuxleyModel.OUTPUTS)]]),
                        cumulative_rows(inc, p)])
-        return Y, stats
+        return (ctl.on_grid(self, Y, p) if self.joined.any() else Y), stats
 
     # -- symbolic use -------------------------------------------------------------------
     def symbolic_outputs(self, p: ca.MX, params: Parameters) -> ca.MX:

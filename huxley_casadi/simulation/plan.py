@@ -22,6 +22,47 @@ MAX_DRIFT = 0.2
 MERGE_FORCE_TOL = 2e-4
 
 
+def group_intervals(joinable: np.ndarray, k: int, drift: np.ndarray, max_drift: float,
+                    ratio: np.ndarray | None = None, safety: float = np.inf) -> np.ndarray:
+    """Consecutive intervals grouped into steps of up to ``k`` intervals, from the left: an
+    interval joins the step before it where the base point between them is ``joinable``,
+    the material points move at most ``max_drift`` [h] over the step (``drift``: per
+    interval) and, with ``ratio`` (an interval's error estimate over its tolerance), the
+    step's estimate predicted from them stays below ``safety``: m³ × the largest ratio
+    for m intervals (the estimate is O(dt³)). Returns, per base point, whether it lies
+    inside a step (the base points are those of the intervals, ``drift.size`` + 1).
+
+    Both multi-sample mechanisms group with it: the sensitivity passes' plan by drift
+    alone (checked against one step per sample afterwards), the controlled runs' growth by
+    the error estimate too (checked by the estimate of the grown steps)."""
+    B = drift.size
+    joined = np.zeros(B + 1, dtype=bool)
+    r = np.zeros(B) if ratio is None else ratio
+    count, acc, worst = 1, drift[0], r[0]
+    for b in range(1, B):
+        w = max(worst, r[b])
+        if (joinable[b] and count < k and acc + drift[b] <= max_drift
+                and (count + 1) ** 3 * w <= safety):
+            joined[b] = True
+            count, acc, worst = count + 1, acc + drift[b], w
+        else:
+            count, acc, worst = 1, drift[b], r[b]
+    return joined
+
+
+def step_cubic(spline, t0: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """l_MTC on steps [t0, t0 + dt] as the cubic through the spline at τ = 0, 1/3, 2/3, 1:
+    its coefficients in powers of t − t0 (rows a0 … a3 of the step inputs). It stands in
+    for the spline piece at the step's start on a step over several spline pieces: exact
+    at the collocation points (τ = 1/3, 1), which is all the stage equations use; within
+    one spline piece it is that piece."""
+    tau = np.array([0.0, 1 / 3, 2 / 3, 1.0])
+    L = spline(t0[:, None] + tau[None, :] * dt[:, None])
+    V = np.vander(tau, 4, increasing=True)                   # in τ
+    coef = np.linalg.solve(V, L.T)                           # 4 × n_steps, powers of τ
+    return coef / dt[None, :] ** np.arange(4)[:, None]       # powers of t − t0
+
+
 def force_rows(output_names, samples: int) -> np.ndarray:
     """Rows of a multi-sample step's output with the force at its end, then inside."""
     return np.array([output_names.index("force")]
@@ -81,15 +122,8 @@ class MergePlan:
         joinable[1] = False
         if self.cuts is not None:
             joinable &= ~self.cuts
-        starts, count, acc = [0], 1, drift[0]
-        for b in range(1, B):
-            if joinable[b] and count < k and acc + drift[b] <= MAX_DRIFT:
-                count, acc = count + 1, acc + drift[b]
-            else:
-                starts.append(b)
-                count, acc = 1, drift[b]
-        cuts = np.zeros(B + 1, dtype=bool)
-        cuts[starts] = True
+        cuts = ~group_intervals(joinable, k, drift, MAX_DRIFT)
+        cuts[B] = False
         self.cuts = cuts if self.cuts is None else (self.cuts | cuts)
         starts = np.flatnonzero(self.cuts[:B])
         ends = np.append(starts[1:], B)
@@ -113,14 +147,7 @@ class MergePlan:
         spl = self.trial.length_spline
         U = self.trial.interval_inputs(grid, self.pulse_width)      # (stim, xb, t_k, a0…a3)
         dt = U[2] = np.diff(grid)
-        # l_MTC on the step as the cubic through the spline at τ = 0, 1/3, 2/3, 1 in place of
-        # the spline piece at the step's start: exact at the collocation points (1/3, 1),
-        # which is all the stage equations use; within one spline piece it is that piece
-        tau = np.array([0.0, 1 / 3, 2 / 3, 1.0])
-        L = spl(t0s[:, None] + tau[None, :] * dt[:, None])
-        V = np.vander(tau, 4, increasing=True)                   # in τ
-        coef = np.linalg.solve(V, L.T)                           # 4 × n_steps, powers of τ
-        U[3:7] = coef / dt[None, :] ** np.arange(4)[:, None]     # powers of t − t_k
+        U[3:7] = step_cubic(spl, t0s, dt)
         s = k - 1
         taus = np.ones((s, dt.size))
         lms = np.tile(spl(t1s), (s, 1))

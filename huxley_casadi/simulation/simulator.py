@@ -13,7 +13,8 @@ from ..jit import compile_many, source_hash
 from ..parameters import DYNAMIC, Parameters
 from ..trial import Trial
 from .base import Backend
-from .collocation_backend import ATOL_FORCE, RTOL_FLUX, CollocationBackend
+from .collocation_backend import CollocationBackend
+from .control import ATOL_FORCE, GROWN_SAMPLES, RTOL_FLUX
 from .idas_backend import IdasBackend
 from .result import SimulationResult, assemble, check_edge, verify
 from .steps import (CHORD_ITERATIONS, DEFAULT_STEP_LAYOUT, NEWTON_ITERATIONS, STEP_LAYOUTS,
@@ -69,8 +70,8 @@ class Simulator:
         re-run, at the simulator's first run. None (the default of a Simulator, built for
         fits: their steps and numbers stay those of the robustness refinement alone): no
         control. :func:`simulate` uses :data:`ATOL_FORCE` = 2e-4 and :data:`RTOL_FLUX` =
-        0.2, which meet 5e-5 F_max and 0.2 % of the J1, J2 integrals against 4×-finer
-        steps (docs/numerics.md, "Time step").
+        0.2 (and grows the steps: ``samples_per_step``), which meet 5e-5 F_max and 0.2 % of
+        the J1, J2 integrals against 4×-finer steps (docs/numerics.md, "Time step").
     idas_options : dict, optional
         Extra options for CasADi's IDAS (``method="idas"``).
     pulse_width : float, optional
@@ -86,12 +87,18 @@ class Simulator:
         Collocation: compile the steps with the C compiler (cached on disk, see
         ``jit.py``); without a compiler they run in CasADi's virtual machine.
     samples_per_step : int, default 1
-        Collocation sensitivities (fitting): a step may span up to this many sampling
-        intervals where the material points move little (at most ``plan.MAX_DRIFT`` over
-        the step) and no stimulus edge lies inside; the force at the samples inside comes
-        from the step's collocation polynomial. :meth:`run` (every output, the force
-        balance solved at every sample) always steps once per sample. See
-        docs/numerics.md, "Steps over several samples".
+        Collocation: a step may span up to this many sampling intervals, with no stimulus
+        edge inside, grouped by one rule (``plan.group_intervals``) and checked two ways.
+        The sensitivity passes (fitting) join intervals where the material points move
+        little (``plan.MAX_DRIFT``) and split the steps whose force is off the run on one
+        step per sample (``plan.MERGE_FORCE_TOL``); the force inside comes from the step's
+        interpolant of l̃_CE (docs/numerics.md, "Steps over several samples"). With
+        ``atol_force``/``rtol_flux``, :meth:`run` grows its steps where the error estimate
+        of the run on one step per sample allows, and splits those whose own estimate
+        then misses the tolerance; the outputs at the samples inside are interpolated
+        from the step ends, γ exactly (docs/numerics.md, "Time step"). Without the
+        tolerances :meth:`run` steps once per sample. :func:`simulate` uses
+        :data:`GROWN_SAMPLES` = 4.
     layout : str, default :data:`~huxley_casadi.simulation.steps.DEFAULT_STEP_LAYOUT`
         Collocation: the layout of the fast steps, plain and with sensitivities: "loop"
         (``collocation_loop.LoopStepper``) or "unrolled" (``collocation.RadauStepper``);
@@ -298,7 +305,9 @@ def simulate(params: Parameters, trial: Trial, method: str = "collocation", **op
         (5.5 h), ``max_shift`` (63 cells), ``newton`` ("unrolled"), ``jit`` (True),
         ``layout``, ``idas_options`` (defaults in parentheses), and the collocation's
         time-step tolerances ``atol_force`` (2e-4 F_max) and ``rtol_flux`` (0.2; None:
-        no control), which a one-off simulation applies by default.
+        no control) and ``samples_per_step`` (4: the steps may grow over up to 4 sample
+        intervals where the error estimate allows), which a one-off simulation applies
+        by default.
 
     Returns
     -------
@@ -329,6 +338,7 @@ def simulate(params: Parameters, trial: Trial, method: str = "collocation", **op
     if method == "collocation":
         options.setdefault("atol_force", ATOL_FORCE)
         options.setdefault("rtol_flux", RTOL_FLUX)
+        options.setdefault("samples_per_step", GROWN_SAMPLES)
     sim = Simulator(trial, method, pulse_width=params.pulse_width, params_for_grid=params
                     if method == "idas" else None, **options)
     return sim.run(params)

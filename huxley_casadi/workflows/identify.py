@@ -2,8 +2,9 @@
 
 The procedure is :func:`huxley_casadi.problems.procedure.identify_animal` with the
 options of an :class:`~huxley_casadi.problems.settings.IdentifySettings`; this module
-loads the animal, compiles the steps the fits will load, keeps the checkpoint, records
-the provenance and writes the result files:
+loads the animal (with ``settings.command_lengths``, the trials a protocol CSV names on
+its command lengths: :func:`command_length_trials`), compiles the steps the fits will
+load, keeps the checkpoint, records the provenance and writes the result files:
 
 * ``animal_K.json`` (keys ``animal, static, dynamic, rmse_rel, static_rmse, starts, fim,
   parameters, rounds, stage1, stage2, joint, provenance``);
@@ -24,6 +25,7 @@ import time
 from pathlib import Path
 
 from .. import progress as progress_display
+from .. import protocol
 from ..errors import UserError
 from ..estimation import Checkpoint
 from ..io import Animal, load_animals
@@ -42,11 +44,25 @@ def find_animal(animals: dict, key, path) -> Animal:
     raise UserError(f"{path}: no animal {key!r} (animals: {', '.join(map(str, animals))})")
 
 
+def command_length_trials(animal: Animal, path) -> tuple[list, dict]:
+    """The animal's trials with the lengths of those the protocol CSV ``path`` names
+    replaced by their command (:func:`huxley_casadi.protocol.with_command_lengths`: one
+    least-squares offset, the recorded samples, force and pulses), and the record that the
+    provenance keeps. A mismatch is a one-line :class:`UserError` naming the file, the
+    animal, the trial and the field."""
+    try:
+        return protocol.with_command_lengths(animal.trials, path, animal=animal.id)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+
+
 def identify(data, animal, settings: IdentifySettings | None = None, *, out=None,
              fresh: bool = False, progress: bool = True, stream=None) -> IdentificationResult:
     """Identify animal ``animal`` of the HDF5 recording ``data`` (docs/data_format.md).
 
-    ``settings`` default to the command line's (``IdentifySettings()``). With ``out`` (a
+    ``settings`` default to the command line's (``IdentifySettings()``); with
+    ``settings.command_lengths`` the trials that protocol CSV names are fitted on its
+    command lengths (:func:`command_length_trials`). With ``out`` (a
     directory) the result files of the module docstring are written there and a rerun
     resumes from the checkpoint (``fresh``: start again); without it nothing is written.
     ``progress``: progress lines to ``stream`` (default stderr) and the summary; the
@@ -59,6 +75,9 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
     t0 = time.perf_counter()
     s = (settings or IdentifySettings()).validate()
     a = find_animal(load_animals(data), animal, data)
+    trials, lengths = a.trials, None
+    if s.command_lengths is not None:
+        trials, lengths = command_length_trials(a, s.command_lengths)
     stem = f"animal_{a.id}"
     ck_path = None
     if out is not None:
@@ -80,7 +99,7 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
 
             display.phase("loading (on a cold cache: compiling) the collocation steps")
             compile_steps(s, progress=say)
-        res = identify_animal(a.trials, a.fibre_length_rest, s, animal=a.id,
+        res = identify_animal(trials, a.fibre_length_rest, s, animal=a.id,
                               checkpoint=Checkpoint(ck_path), progress=lines, stream=stream)
     except BaseException as e:
         display.finish("interrupted" if isinstance(e, KeyboardInterrupt) else "failed")
@@ -88,7 +107,8 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
     display.complete()          # (the stages with iterations; what follows has none)
     display.phase("fitted: writing the results")
     d = res.to_dict()
-    d["provenance"] = _provenance(data, a.id, s, res, time.perf_counter() - t0, ck_path)
+    d["provenance"] = _provenance(data, a.id, s, res, time.perf_counter() - t0, ck_path,
+                                  lengths)
     result = IdentificationResult(d)
     if out is not None:
         write_files(result, res, out)
@@ -98,7 +118,7 @@ def identify(data, animal, settings: IdentifySettings | None = None, *, out=None
 
 
 def _provenance(data, animal_id, s: IdentifySettings, res: AnimalFit, wall_time: float,
-                ck_path) -> dict:
+                ck_path, lengths: dict | None = None) -> dict:
     options = dict(data=str(data), animal=str(animal_id), starts=s.starts,
                    static_starts=s.static_starts, workers=s.workers, scheduler=s.scheduler,
                    max_rounds=s.max_rounds, static_rtol=s.static_rtol,
@@ -108,6 +128,8 @@ def _provenance(data, animal_id, s: IdentifySettings, res: AnimalFit, wall_time:
     options.update({k: res.options[k] for k in ("refine_solver", "joint_single_pass")
                     if k in res.options})
     options.update(start_method="sobol (scrambled)", simulation_method="collocation")
+    if lengths is not None:         # (only then: the recorded lengths are the default)
+        options["command_lengths"] = lengths
     return provenance(options, seeds=dict(static=s.seed, dynamic=s.seed + 1),
                       wall_time=wall_time, checkpoint=None if ck_path is None else str(ck_path),
                       settings=s.to_dict(),
@@ -148,6 +170,10 @@ def summary(d: dict) -> str:
     lines.append(f"  dynamic starts: {len(d['starts'])}, failed {nf}: " + "; ".join(
         f"{s['index'] + 1}: {s['status']} ({s['iterations']} it, RMSE {rmse(s):.3f} %)"
         for s in d["starts"]))
+    cl = (d.get("provenance") or {}).get("options", {}).get("command_lengths")
+    if cl:
+        lines.append(f"  command lengths: {len(cl['trials'])} trial(s) of {cl['file']} "
+                     f"(offset {cl['offset'] * 1e3:.4f} mm)")
     for w in (d.get("fim") or {}).get("weak_directions", []):
         lines.append(f"  weak direction: {w['combination']} (s.e. {w['se']:.3g})")
     return "\n".join(lines)

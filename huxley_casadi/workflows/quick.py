@@ -61,7 +61,8 @@ def quick_trials(trials: Sequence) -> list:
     force–length trials nearest each offset of ``QUICK["force_length_offsets"]`` (all of
     them when they carry no ``offset``); every metabolic trial; the force–frequency
     trials nearest each rate of ``QUICK["force_frequency_rates"]``; per condition of
-    ``QUICK["sinusoids"]`` the nearest concentric and eccentric sinusoid. Trials without
+    ``QUICK["sinusoids"]`` the nearest concentric and eccentric sinusoid; every ramp (a
+    designed trial, recorded for what it adds). Trials without
     an attribute count as farthest, ties go to the first name in sort order; protocol
     order is kept.
     """
@@ -85,7 +86,7 @@ def quick_trials(trials: Sequence) -> list:
                           + abs(float(t.meta.get("frequency", math.inf)) - freq) / freq)
             if tr is not None:
                 keep.add(tr.name)
-    return [tr for tr in trials if tr.kind == "metabolic" or tr.name in keep]
+    return [tr for tr in trials if tr.kind in ("metabolic", "ramp") or tr.name in keep]
 
 
 def write_quick_data(data, out_path, animals) -> Path:

@@ -159,6 +159,9 @@ def identification_done(path: Path, data, settings: IdentifySettings,
         return False
     if d["provenance"].get("seeds", {}).get("static") != s.seed:
         return False
+    # a fit on a protocol's command lengths is not one on the recorded lengths
+    if (o.get("command_lengths") or {}).get("file") != s.command_lengths:
+        return False
     recorded = (o.get("samples_per_step", 1), bool(o.get("joint", False)), o.get("joint_dxi"),
                 o.get("refine_solver", "ipopt"), o.get("joint_single_pass", False),
                 (o.get("ipopt") or {}).get("max_iter"))
