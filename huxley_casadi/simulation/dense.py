@@ -1,5 +1,5 @@
 """The outputs at the samples inside a step that spans several sample intervals (a grown
-step of a controlled run: :mod:`.growth`; docs/numerics.md, "Time step"): interpolated
+step of a controlled run: :mod:`.control`; docs/numerics.md, "Time step"): interpolated
 from the outputs at the step ends around them, and the cumulative integrals from the
 step's own integrals and the rates at its ends.
 
