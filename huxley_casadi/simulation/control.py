@@ -177,8 +177,9 @@ def on_grid(be, Y: np.ndarray, p: np.ndarray) -> np.ndarray:
     stim = be.Uplain[0, step]
     tau = elements.activation_tau(stim, P["tau_act"], P["tau_deact"])
     gamma = elements.gamma_after(Y[O.index("gamma"), step], stim, t - t_nodes[step], tau)
-    f = be.model.activation_outputs.map(t.size)
-    derived = f(gamma[None, :], out[O.index("j1")][None, :], out[O.index("j2")][None, :], p)
+    # (rows of inputs: CasADi evaluates the function once per column)
+    derived = be.model.activation_outputs(gamma[None, :], out[O.index("j1")][None, :],
+                                          out[O.index("j2")][None, :], p)
     out[O.index("gamma")] = gamma
     for name, v in zip(("q", "p_cb", "p_act", "p_tot"), derived):
         out[O.index(name)] = np.asarray(v).ravel()
